@@ -1,0 +1,39 @@
+# Two commands a newcomer needs: `make run` and `make test`. Both set up .venv from the
+# repo's own files (torch==2.13.0 CPU comes from the machine's local wheel store).
+VENV  ?= .venv
+PY    := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+export SDL_VIDEODRIVER ?= dummy
+export SDL_AUDIODRIVER ?= dummy
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export PYGAME_HIDE_SUPPORT_PROMPT := 1
+
+.PHONY: setup run test lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: setup
+	$(VENV)/bin/aerolearn run --config configs/sitl.toml
+
+test: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check aerolearn sitl tests tools
+	$(VENV)/bin/mypy aerolearn sitl
+
+bench: setup
+	$(PY) tools/bench_sitl.py
+	$(PY) tools/bench_inference.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

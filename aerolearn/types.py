@@ -1,0 +1,158 @@
+"""State, command and record types shared by the daemon, the links and the SITL.
+
+Frames: NED world (x north, y east, z down); body FRD. The policy sees the pad in the
+*heading frame*: the vehicle's yaw-only frame, x forward, y right, level with the ground.
+Every quantity carries its unit in its name.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+
+class Source(enum.IntEnum):
+    """Who produced the executed action of a tick."""
+
+    HUMAN = 0
+    POLICY = 1
+    BASELINE = 2
+    FAILSAFE = 3
+
+
+class EpisodeKind(enum.IntEnum):
+    """What an episode is for; decides how its human samples are tagged."""
+
+    DEMONSTRATION = 0  # human flies the whole landing
+    AUTONOMOUS = 1  # policy flies, human may intervene
+    BASELINE = 2  # a classical controller flies
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityCommand:
+    """Body velocity / yaw-rate setpoint, as MAVSDK's VelocityBodyYawspeed (but in rad/s)."""
+
+    forward_mps: float = 0.0
+    right_mps: float = 0.0
+    down_mps: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.forward_mps, self.right_mps, self.down_mps, self.yaw_rate_rad_s)
+
+    @staticmethod
+    def from_seq(values: tuple[float, ...] | list[float]) -> VelocityCommand:
+        f, r, d, y = (float(v) for v in values)
+        return VelocityCommand(f, r, d, y)
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in self.as_tuple())
+
+
+HOLD = VelocityCommand()
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """What the daemon knows about the vehicle at ``t_s`` (link clock)."""
+
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    yaw_rad: float
+    altitude_m: float  # above the surface below (sensor / estimate), positive up
+    armed: bool = True
+    landed: bool = False
+    accel_up_mps2: float = 0.0  # specific force along world-up minus g (for the altitude filter)
+
+
+@dataclass(frozen=True, slots=True)
+class TargetState:
+    """Pad relative to the vehicle in the heading frame (x forward, y right, z down)."""
+
+    t_s: float
+    pad_rel_heading_m: tuple[float, float, float]
+    valid: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class GamepadState:
+    """Operator input, already through the mapping: sticks in [-1, 1]."""
+
+    t_s: float
+    forward: float = 0.0
+    right: float = 0.0
+    up: float = 0.0
+    yaw: float = 0.0
+    trigger: bool = False  # held = human authority
+    connected: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class CueState:
+    """What the operator is shown: lit LED count (0..n_leds) and buzzer."""
+
+    leds: int = 0
+    buzzer: bool = False
+    n_leds: int = 3
+    uncertainty: float = 0.0
+    alert: bool = False  # failsafe / stale / gamepad-lost: cue loudly
+
+
+@dataclass(frozen=True, slots=True)
+class LandingOutcome:
+    """How an episode ended. Positions are of the vehicle relative to the pad centre, pad frame."""
+
+    landed: bool
+    on_pad: bool
+    x_m: float
+    y_m: float
+    r_m: float
+    touchdown_speed_mps: float
+    duration_s: float
+    reason: str = ""  # "touchdown", "timeout", "crash", "geofence", ...
+
+
+@dataclass(frozen=True, slots=True)
+class StartPose:
+    """Where an episode starts: world position of the vehicle and its heading."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float  # above the floor, positive up
+    yaw_rad: float = 0.0
+
+
+NAN4: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
+NAN3: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One control tick as recorded in the replay buffer and the journal (DESIGN.md §3).
+
+    Absent values are NaN (no human input on a policy tick, no policy output on a human
+    tick, no ground truth outside the SITL). ``state`` is the policy input vector.
+    """
+
+    t_s: float
+    episode_index: int
+    frame_index: int
+    kind: EpisodeKind
+    source: Source
+    state: tuple[float, ...]
+    action: tuple[float, float, float, float]  # executed, after the envelope
+    human_action: tuple[float, float, float, float] = NAN4
+    policy_mean: tuple[float, float, float, float] = NAN4
+    policy_std: tuple[float, float, float, float] = NAN4
+    uncertainty: float = math.nan
+    cue_leds: int = 0
+    cue_buzzer: bool = False
+    policy_version: int = -1
+    truth_vehicle_pos_ned_m: tuple[float, float, float] = NAN3
+    truth_pad_pos_ned_m: tuple[float, float, float] = NAN3
+
+    @property
+    def is_human(self) -> bool:
+        return self.source == Source.HUMAN

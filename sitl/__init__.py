@@ -1,0 +1,1 @@
+"""Pure-Python quadrotor SITL: dynamics, pad, sensors, simulated pilot, endpoints."""
