@@ -111,7 +111,7 @@ class LandingOutcome:
     r_m: float
     touchdown_speed_mps: float
     duration_s: float
-    reason: str = ""  # "touchdown", "timeout", "crash", "geofence", ...
+    in_base_square: bool = False  # within the quad-base-sized square (default 0.5 m)  # "touchdown", "timeout", "crash", "geofence", ...
 
 
 @dataclass(frozen=True, slots=True)
