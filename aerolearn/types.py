@@ -111,7 +111,8 @@ class LandingOutcome:
     r_m: float
     touchdown_speed_mps: float
     duration_s: float
-    in_base_square: bool = False  # within the quad-base-sized square (default 0.5 m)  # "touchdown", "timeout", "crash", "geofence", ...
+    reason: str = ""  # "touchdown", "timeout", "crash", "geofence", ...
+    in_base_square: bool = False  # within the quad-base-sized square (default 0.5 m)
 
 
 @dataclass(frozen=True, slots=True)
