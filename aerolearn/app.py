@@ -1,0 +1,87 @@
+"""Composition root: build a :class:`~aerolearn.service.Daemon` from an :class:`AppConfig`.
+
+This is the only place that knows which backend classes exist; everything else talks to
+the Protocols. Hardware packages are imported by the registries only for the backends the
+configuration names.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from aerolearn.clock import Clock, LockstepClock, RealClock
+from aerolearn.control import BASELINES
+from aerolearn.cues import make_cue_sink
+from aerolearn.gamepads import make_gamepad
+from aerolearn.policy_runtime import PolicyRuntime
+from aerolearn.recorder import Recorder
+from aerolearn.service import Daemon
+from aerolearn.settings import AppConfig
+
+
+def pin_threads(n: int) -> None:
+    """One BLAS/torch thread by default: on 2 cores more threads made the batched forward
+    ~6× slower (DESIGN.md §8), and the trainer process needs the other core."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, str(n))
+    import torch
+
+    torch.set_num_threads(n)
+
+
+def _clock_for(cfg: AppConfig) -> Clock:
+    lockstep = cfg.link_type == "sim" and getattr(cfg.link, "pacing", "") == "lockstep"
+    return LockstepClock() if lockstep else RealClock()
+
+
+def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
+    if cfg.gamepad.type != "sim_pilot":
+        return make_gamepad(cfg.gamepad)
+    from aerolearn.gamepads.sim_pilot import SimPilotGamepad
+    from sitl.pilot import SimulatedPilot
+
+    sim = getattr(link, "sim", None)
+    if sim is None:
+        raise ValueError("gamepad.type = 'sim_pilot' needs a link with a simulator (link.type = 'sim')")
+    pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
+    return SimPilotGamepad(pilot, truth=sim.truth)
+
+
+@asynccontextmanager
+async def open_daemon(cfg: AppConfig, data_dir: str | Path | None = None) -> AsyncIterator[Daemon]:
+    """Build every part, recover the dataset, load the last good policy; close on exit."""
+    pin_threads(cfg.run.torch_threads)
+    root = Path(data_dir or cfg.run.data_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    clock = _clock_for(cfg)
+    link_cfg_cls, link_cls = cfg.link_classes()
+    del link_cfg_cls
+    link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
+    gamepad = _gamepad_for(cfg, link)
+    cues = make_cue_sink(cfg.cues)
+    recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
+                             fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
+    policy = PolicyRuntime(cfg, root / "policies")
+    await policy.start()
+    baselines = {name: cls() for name, cls in BASELINES.items()}
+    daemon = Daemon(cfg, clock=clock, link=link, gamepad=gamepad, cues=cues,
+                    recorder=recorder, policy=policy, baselines=baselines)
+    bind = getattr(gamepad, "bind_cue", None)
+    if bind is not None:  # the simulated pilot watches the cue the daemon shows
+        bind(lambda: daemon.cue)
+    try:
+        await link.connect()
+        yield daemon
+    finally:
+        await policy.aclose()
+        await recorder.aclose()
+
+
+def with_overrides(cfg: AppConfig, **sections: Any) -> AppConfig:
+    """A copy of ``cfg`` with whole sections replaced (tests, CLI flags)."""
+    return replace(cfg, **sections)

@@ -1,0 +1,124 @@
+"""``aerolearn`` command line: run the daemon, train, calibrate, inspect data, drive the SITL.
+
+Errors the operator can fix (bad configuration, refused checkpoint, missing data) print one
+clear line to stderr and exit with status 2 — never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from aerolearn.errors import AerolearnError
+
+EXIT_USAGE = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="aerolearn", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    run = sub.add_parser("run", help="run the daemon (default config: the SITL session)")
+    run.add_argument("--config", default="configs/sitl.toml")
+    run.add_argument("--data-dir", default=None, help="override [run] data_dir")
+    run.add_argument("--seed", type=int, default=None, help="override [run] seed")
+    run.add_argument("--fresh", action="store_true", help="start from an empty data dir")
+
+    tr = sub.add_parser("train", help="train a policy offline from a dataset folder")
+    tr.add_argument("dataset", help="a dataset folder (…/dataset) written by the daemon")
+    tr.add_argument("--out", required=True, help="policy store folder to write the new version to")
+    tr.add_argument("--config", default="configs/sitl.toml")
+    tr.add_argument("--epochs", type=int, default=None)
+
+    cal = sub.add_parser("calibrate", help="cue thresholds from a policy's uncertainty on demos")
+    cal.add_argument("dataset")
+    cal.add_argument("--policies", required=True, help="policy store folder")
+    cal.add_argument("--config", default="configs/sitl.toml")
+
+    ds = sub.add_parser("dataset", help="inspect a recorded dataset")
+    ds_sub = ds.add_subparsers(dest="ds_cmd", required=True)
+    info = ds_sub.add_parser("info", help="episodes, samples, outcomes")
+    info.add_argument("dataset")
+
+    sitl = sub.add_parser("sitl", help="the SITL: demo, or a MAVLink/ROSFlight vehicle endpoint")
+    sitl.add_argument("what", nargs="?", default=None, help="'demo' for the pilot demo")
+    sitl.add_argument("rest", nargs=argparse.REMAINDER)
+
+    exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
+    exp.add_argument("which", choices=["paper"])
+    exp.add_argument("--seeds", type=int, default=5)
+    exp.add_argument("--out", default="runs/paper")
+    exp.add_argument("--config", default="configs/sitl.toml")
+    exp.add_argument("--quick", action="store_true", help="reduced protocol (tests, smoke runs)")
+
+    plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
+    plot.add_argument("dir")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return _dispatch(args)
+    except AerolearnError as exc:
+        print(f"aerolearn: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("aerolearn: interrupted", file=sys.stderr)
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.cmd == "run":
+        from aerolearn.commands import cmd_run
+
+        return asyncio.run(cmd_run(args.config, args.data_dir, args.seed, args.fresh))
+    if args.cmd == "train":
+        from aerolearn.commands import cmd_train
+
+        return asyncio.run(cmd_train(args.dataset, args.out, args.config, args.epochs))
+    if args.cmd == "calibrate":
+        from aerolearn.commands import cmd_calibrate
+
+        return cmd_calibrate(args.dataset, args.policies, args.config)
+    if args.cmd == "dataset":
+        from aerolearn.dataset import dataset_info
+
+        print(dataset_info(Path(args.dataset)))
+        return 0
+    if args.cmd == "sitl":
+        return _sitl(args.what, args.rest)
+    if args.cmd == "experiment":
+        from aerolearn.experiment import cmd_experiment
+
+        return cmd_experiment(args.config, args.out, args.seeds, quick=args.quick)
+    if args.cmd == "plot":
+        from aerolearn.plots import cmd_plot
+
+        return cmd_plot(args.dir)
+    raise AssertionError(args.cmd)
+
+
+def _sitl(what: str | None, rest: list[str]) -> int:
+    if what == "demo":
+        from sitl.demo import run_demo
+
+        run_demo()
+        return 0
+    from sitl.mavlink_cli import main as mavlink_main
+
+    argv = ([what] if what else []) + rest
+    return int(mavlink_main(argv) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,138 @@
+"""Bodies of the CLI commands (kept out of cli.py so ``--help`` stays instant)."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from aerolearn.app import open_daemon
+from aerolearn.buffer import ReplayBuffer
+from aerolearn.dataset import load_dataset
+from aerolearn.errors import AerolearnError
+from aerolearn.service import Daemon
+from aerolearn.session import (
+    PhaseResult,
+    moving_protocol,
+    print_progress,
+    run_phases,
+    static_protocol,
+    summary_table,
+)
+from aerolearn.settings import AppConfig, load_settings
+
+
+def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
+    cfg = load_settings(path)
+    run = cfg.run
+    if data_dir is not None:
+        run = replace(run, data_dir=data_dir)
+    if seed is not None:
+        run = replace(run, seed=seed)
+    return replace(cfg, run=run)
+
+
+async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool) -> int:
+    """``aerolearn run``: the whole SITL session (or a hardware session) with live output."""
+    cfg = _configure(path, data_dir, seed)
+    root = Path(cfg.run.data_dir)
+    if fresh and root.exists():
+        shutil.rmtree(root)
+    print(f"aerolearn: {cfg.source} — link {cfg.link_type}, data in {root}", flush=True)
+    t0 = time.perf_counter()
+    async with open_daemon(cfg) as daemon:
+        results = await daemon.run(lambda d: _sitl_session(d, cfg))
+    print()
+    print(summary_table(results))
+    uncertainty_line(results)
+    print(f"\nsession finished in {time.perf_counter() - t0:.1f} s wall; data and policies in {root}")
+    return 0
+
+
+async def _sitl_session(d: Daemon, cfg: AppConfig) -> list[PhaseResult]:
+    phases = static_protocol(cfg)
+    if cfg.session.moving_pad:
+        phases += moving_protocol(cfg)
+    progress = print_progress(sys.stdout)
+    results = await run_phases(d, phases, seed=cfg.run.seed, progress=progress)
+    for r in results:
+        for t in r.trainings:
+            print(f"  [{r.phase.name}] {t}")
+    return results
+
+
+def load_buffer(root: Path, state_dim: int) -> ReplayBuffer:
+    """Every episode of a dataset folder in a fresh replay buffer."""
+    if not (root / "data").is_dir():
+        raise AerolearnError(f"{root} is not a dataset folder (no data/ inside)")
+    buffer = ReplayBuffer(state_dim)
+    for cols in load_dataset(root):
+        buffer.load_episodes(cols)
+    return buffer
+
+
+def uncertainty_line(results: list[PhaseResult]) -> None:
+    """Print the mean uncertainty before/after interventions and its reduction factor."""
+    by = {r.phase.name: r for r in results}
+    if "rollout" in by and "rai" in by:
+        from aerolearn.session import summarise
+
+        before = summarise(by["rollout"]).mean_uncertainty
+        after = summarise(by["rai"]).mean_uncertainty
+        if after > 0:
+            print(f"mean uncertainty: rollout {before:.5f} → after interventions {after:.5f} "
+                  f"(reduced {before / after:.2f}×)")
+
+
+async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> int:
+    """``aerolearn train``: fit a policy offline on a recorded dataset's human samples."""
+    from aerolearn.policy_runtime import PolicyRuntime
+
+    cfg = load_settings(config)
+    buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
+    rt = PolicyRuntime(cfg, out)
+    await rt.start()
+    try:
+        task = __import__("asyncio").create_task(rt.run())
+        n = epochs if epochs is not None else cfg.trainer.initial_epochs
+        print(f"training {n} epochs on {buffer.human_count} human samples from {dataset} …", flush=True)
+        report = await rt.train_now(buffer, n)
+        task.cancel()
+    finally:
+        await rt.aclose()
+    print(report)
+    if not report.accepted:
+        raise AerolearnError(f"training rejected: {report.reason}")
+    print(f"policy v{report.version} written to {out}")
+    return 0
+
+
+def cmd_calibrate(dataset: str, policies: str, config: str) -> int:
+    """``aerolearn calibrate``: print cue thresholds from the demos' uncertainty."""
+    from aerolearn.checkpoint import PolicyStore
+    from aerolearn.cues.levels import calibrate
+    from aerolearn.types import EpisodeKind
+    from aerolearn.uncertainty import MCDropoutEstimator
+
+    cfg = load_settings(config)
+    scan = PolicyStore(policies, cfg.policy, cfg.features).latest_good()
+    for r in scan.refused:
+        print(f"refused v{r.version}: {r.reason}", file=sys.stderr)
+    if scan.checkpoint is None:
+        raise AerolearnError(f"no usable policy in {policies}")
+    buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
+    x, _ = buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
+    if len(x) < 2:
+        raise AerolearnError(f"{dataset} has no demonstration samples to calibrate on")
+    est = MCDropoutEstimator(scan.checkpoint.model, version=scan.checkpoint.version)
+    step = max(1, len(x) // 2000)
+    u = est.estimate_batch(x[::step]).uncertainty
+    lv = cfg.cue_levels
+    th = calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
+    print(f"policy v{scan.checkpoint.version}, {len(u)} demonstration states")
+    print("[cue_levels]")
+    print(f"led_thresholds = [{', '.join(f'{t:.6g}' for t in th.led_thresholds)}]")
+    print(f"buzzer_threshold = {th.buzzer_threshold:.6g}")
+    return 0

@@ -1,0 +1,167 @@
+"""In-process SITL link: the daemon flies :class:`sitl.sim.Simulator` directly.
+
+Two pacings, one code path:
+
+* **lockstep** — the simulator advances one control tick each time the daemon has sent the
+  setpoint for the current tick, then moves the shared :class:`LockstepClock` forward. The
+  whole session is deterministic by seed and runs as fast as the CPU allows.
+* **realtime** — the simulator is stepped against the wall clock (``RealClock``) and the
+  daemon's tick samples whatever telemetry is newest, as on hardware.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from typing import Literal
+
+from aerolearn.clock import Clock, LockstepClock
+from aerolearn.config import check_positive
+from aerolearn.errors import LinkError
+from aerolearn.types import (
+    HOLD,
+    LandingOutcome,
+    StartPose,
+    TargetState,
+    VehicleState,
+    VelocityCommand,
+)
+from sitl.sim import PadConfig, SimConfig, Simulator
+
+
+@dataclass(frozen=True)
+class SimLinkConfig:
+    """``[link]`` table for ``type = "sim"``."""
+
+    pacing: Literal["lockstep", "realtime"] = "lockstep"
+    step_timeout_s: float = 5.0  # wall-clock bound on waiting for the daemon's setpoint
+    realtime_step_s: float = 0.004  # simulator step in realtime pacing
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def __post_init__(self) -> None:
+        check_positive("step_timeout_s", self.step_timeout_s)
+        check_positive("realtime_step_s", self.realtime_step_s)
+
+
+class SimLink:
+    """Link to an in-process Simulator (see module docstring)."""
+
+    name = "sim"
+
+    def __init__(self, cfg: SimLinkConfig, clock: Clock, *, tick_hz: float, seed: int) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.sim = Simulator(cfg.sim)
+        self._dt_s = 1.0 / tick_hz
+        self._seed = seed
+        self._episode_seed = seed
+        self._pad: PadConfig | None = None
+        self._active = False
+        self._sent = asyncio.Event()
+        self._setpoint: VelocityCommand = HOLD
+        self._t_offset_s = 0.0  # sim time restarts each episode; the link clock does not
+        self.steps = 0
+
+    # -- episode control -----------------------------------------------------------------
+    def configure_episode(self, *, seed: int, pad: PadConfig | None) -> None:
+        """Seed and pad of the next :meth:`start_episode` (SITL only)."""
+        self._episode_seed = seed
+        self._pad = pad
+
+    async def connect(self) -> None:
+        return None
+
+    async def start_episode(self, start: StartPose | None) -> None:
+        if start is None:
+            raise LinkError(self.name, "the SITL link needs a start pose for every episode")
+        self._t_offset_s = self.clock.now()
+        self.sim.reset(seed=self._episode_seed, start=start, pad=self._pad)
+        self._setpoint = HOLD
+        self._sent.clear()
+        self._active = True
+
+    async def end_episode(self) -> LandingOutcome | None:
+        self._active = False
+        return self.sim.outcome
+
+    async def hold(self) -> None:
+        self._setpoint = HOLD
+
+    async def close(self) -> None:
+        self._active = False
+
+    # -- data path -------------------------------------------------------------------------
+    def send(self, cmd: VelocityCommand) -> None:
+        self._setpoint = cmd
+        self._sent.set()
+
+    def latest_vehicle(self) -> VehicleState | None:
+        if not self._active and self.sim.outcome is None:
+            return None
+        v = self.sim.vehicle_state()
+        return _shift(v, self._t_offset_s)
+
+    def latest_target(self) -> TargetState | None:
+        tgt = self.sim.target_state()
+        if tgt is None:
+            return None
+        return TargetState(tgt.t_s + self._t_offset_s, tgt.pad_rel_heading_m, tgt.valid)
+
+    def truth_positions(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Ground truth for the record: vehicle and pad-centre positions, NED metres."""
+        t = self.sim.truth()
+        return t.pos_ned_m, t.pad_pos_ned_m
+
+    @property
+    def episode_done(self) -> bool:
+        return self.sim.done
+
+    async def run(self) -> None:
+        """Step the simulator, lockstep or paced, until cancelled."""
+        if self.cfg.pacing == "lockstep":
+            await self._run_lockstep()
+        else:
+            await self._run_realtime()
+
+    async def _run_lockstep(self) -> None:
+        clock = self.clock
+        if not isinstance(clock, LockstepClock):
+            raise LinkError(self.name, "lockstep pacing needs a LockstepClock")
+        while True:
+            self._sent.clear()
+            try:
+                async with asyncio.timeout(self.cfg.step_timeout_s):
+                    await self._sent.wait()
+            except TimeoutError:
+                if self._active:
+                    raise LinkError(self.name, "daemon sent no setpoint within step_timeout_s")
+                continue
+            if self._active and not self.sim.done:
+                self.sim.set_velocity_setpoint(self._setpoint)
+                self.sim.step(self._dt_s)
+                self.steps += 1
+            clock.advance_to(clock.now() + self._dt_s)
+
+    async def _run_realtime(self) -> None:
+        step = self.cfg.realtime_step_s
+        t_next = self.clock.now()
+        while True:
+            t_next += step
+            await self.clock.sleep_until(t_next)
+            if self._active and not self.sim.done:
+                self.sim.set_velocity_setpoint(self._setpoint)
+                self.sim.step(step)
+                self.steps += 1
+
+
+def _shift(v: VehicleState, dt_s: float) -> VehicleState:
+    return VehicleState(
+        t_s=v.t_s + dt_s,
+        pos_ned_m=v.pos_ned_m,
+        vel_ned_mps=v.vel_ned_mps,
+        yaw_rad=v.yaw_rad,
+        altitude_m=v.altitude_m,
+        armed=v.armed,
+        landed=v.landed,
+        accel_up_mps2=v.accel_up_mps2,
+    )

@@ -1,0 +1,474 @@
+"""The aerolearn daemon: one event loop, a handful of supervised tasks, one replay buffer.
+
+Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never silently):
+
+* ``telemetry`` — the link's own ``run()``: telemetry intake and setpoint streaming
+  (in lockstep SITL it also steps the simulator once per tick);
+* ``arbiter`` — the 50 Hz tick: telemetry snapshot → gamepad → policy/baseline →
+  arbitration → safety envelope → ``link.send`` → record → cue;
+* ``inference`` — Monte Carlo Dropout on the newest state, answering the tick within a
+  deadline (a miss reuses the last action for one tick, then holds);
+* ``cues`` — shows the newest cue on the operator's LEDs/buzzer/terminal;
+* ``trainer`` — fine-tunes the policy off the loop (worker process) when asked, validates
+  and swaps the new weights in between two ticks;
+* ``session`` — the episode manager driving the whole thing (:mod:`aerolearn.session`).
+
+Nothing on the tick path blocks: disk writes go through the recorder's writer thread,
+training through the trainer's worker process, and cue output through its own task.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from aerolearn.arbiter import ArbiterInputs, ArbiterState, arbitrate
+from aerolearn.clock import Clock
+from aerolearn.control import ControlInput, LandingController
+from aerolearn.cues import CueSink
+from aerolearn.cues.levels import CueMemory, CueThresholds, calibrate, step_cue
+from aerolearn.envelope import EnvelopeCounters, apply_envelope
+from aerolearn.features import state_vector
+from aerolearn.gamepads import Gamepad
+from aerolearn.links.base import Link
+from aerolearn.policy_runtime import PolicyRuntime
+from aerolearn.recorder import EpisodeMeta, Recorder
+from aerolearn.settings import AppConfig
+from aerolearn.telemetry import Intake, Snapshot
+from aerolearn.types import (
+    HOLD,
+    CueState,
+    EpisodeKind,
+    LandingOutcome,
+    Sample,
+    Source,
+    StartPose,
+    VelocityCommand,
+)
+from aerolearn.uncertainty import Estimate
+
+log = logging.getLogger("aerolearn.service")
+T = TypeVar("T")
+
+
+@dataclass
+class TickCounters:
+    """What the tick path counted (shown in the summary, logged on shutdown)."""
+
+    ticks: int = 0
+    inference_misses: int = 0
+    envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode the session wants flown."""
+
+    kind: EpisodeKind
+    start: StartPose
+    seed: int
+    phase: str
+    pad: Any = None  # sitl PadConfig for SITL links, ignored elsewhere
+    pilot_mode: str = "off"  # demonstrate | supervise | off (simulated pilot only)
+    controller: str = "policy"  # policy | pid | lqr | mrac | human
+
+
+@dataclass
+class EpisodeStats:
+    """Per-episode figures gathered on the tick path (cheap running sums only)."""
+
+    spec: EpisodeSpec
+    index: int
+    ticks: int = 0
+    human_ticks: int = 0
+    uncertainty_sum: float = 0.0
+    uncertainty_n: int = 0
+    interventions: int = 0
+    intervention_s: float = 0.0
+    buzzer_ticks: int = 0
+    policy_version: int = -1
+    outcome: LandingOutcome | None = None
+    _human_prev: bool = False
+
+    @property
+    def mean_uncertainty(self) -> float:
+        return self.uncertainty_sum / self.uncertainty_n if self.uncertainty_n else math.nan
+
+
+class Daemon:
+    """Owns the tasks and the shared state; the session drives it episode by episode."""
+
+    def __init__(
+        self,
+        cfg: AppConfig,
+        *,
+        clock: Clock,
+        link: Link,
+        gamepad: Gamepad,
+        cues: CueSink,
+        recorder: Recorder,
+        policy: PolicyRuntime,
+        baselines: dict[str, LandingController] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.link = link
+        self.gamepad = gamepad
+        self.cues = cues
+        self.recorder = recorder
+        self.policy = policy
+        self.baselines = baselines or {}
+        self.dt_s = 1.0 / cfg.run.tick_hz
+        self.counters = TickCounters()
+        self.intake = Intake(cfg.telemetry)
+        self.thresholds: CueThresholds = cfg.cue_levels.initial_thresholds()
+        self.cue: CueState = CueState(n_leds=self.thresholds.n_leds)
+        self._cue_memory = CueMemory(shown=self.cue)
+        self._cue_changed = asyncio.Event()
+        self._arbiter = ArbiterState()
+        self._active = asyncio.Event()
+        self._episode_done = asyncio.Event()
+        self._episode: EpisodeStats | None = None
+        self._failsafe = asyncio.Event()
+        self._infer_q: asyncio.Queue[tuple[tuple[float, ...], asyncio.Future[Estimate]]] = (
+            asyncio.Queue(maxsize=1)
+        )
+        self._stop = asyncio.Event()
+        self.on_tick: Callable[[Daemon, Sample], None] | None = None
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T:
+        """Run every task and ``session(self)``; return the session's result.
+
+        SIGINT/SIGTERM stop the session; cleanup (hold, cues off, journal flushed, policy
+        saved) runs in ``finally`` whatever happened.
+        """
+        loop = asyncio.get_running_loop()
+        self._install_signals(loop)
+        self.gamepad.start()
+        try:
+            async with asyncio.TaskGroup() as tg:
+                workers = [
+                    tg.create_task(self.link.run(), name="telemetry"),
+                    tg.create_task(self._tick_loop(), name="arbiter"),
+                    tg.create_task(self._inference_loop(), name="inference"),
+                    tg.create_task(self._cue_loop(), name="cues"),
+                    tg.create_task(self.policy.run(), name="trainer"),
+                    tg.create_task(self._failsafe_loop(), name="failsafe"),
+                ]
+                main = tg.create_task(self._session_until_stop(session), name="session")
+                try:
+                    return await main
+                finally:
+                    for w in workers:
+                        w.cancel()
+        finally:
+            await self._cleanup()
+            self._remove_signals(loop)
+
+    async def _session_until_stop(self, session: Callable[[Daemon], Awaitable[T]]) -> T:
+        sess = asyncio.ensure_future(session(self))
+        stop = asyncio.ensure_future(self._stop.wait())
+        try:
+            done, _ = await asyncio.wait({sess, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if sess in done:
+                return sess.result()
+            raise KeyboardInterrupt("stopped by signal")
+        finally:
+            for f in (sess, stop):
+                if not f.done():
+                    f.cancel()
+                    with contextlib.suppress(asyncio.CancelledError, Exception):
+                        await f
+
+    def request_stop(self) -> None:
+        """Ask the daemon to finish (signal handler, tests)."""
+        self._stop.set()
+
+    def _install_signals(self, loop: asyncio.AbstractEventLoop) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, self.request_stop)
+
+    @staticmethod
+    def _remove_signals(loop: asyncio.AbstractEventLoop) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.remove_signal_handler(sig)
+
+    async def _cleanup(self) -> None:
+        self._active.clear()
+        with contextlib.suppress(Exception):
+            self.link.send(HOLD)
+        for step in (self.link.hold, self.link.close):
+            try:
+                async with asyncio.timeout(3.0):
+                    await step()
+            except Exception as exc:  # cleanup must go on
+                log.warning("link cleanup step failed: %s", exc)
+        with contextlib.suppress(Exception):
+            self.cues.close()
+        with contextlib.suppress(Exception):
+            self.gamepad.close()
+        await self.recorder.aclose()
+        await self.policy.aclose()
+
+    # -- episodes -------------------------------------------------------------------------
+    async def fly_episode(self, spec: EpisodeSpec) -> EpisodeStats:
+        """Fly one episode to its end (touchdown, crash, timeout) and record it."""
+        configure = getattr(self.link, "configure_episode", None)
+        if configure is not None:
+            configure(seed=spec.seed, pad=spec.pad)
+        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
+            await self.link.start_episode(spec.start)
+        set_mode = getattr(self.gamepad, "set_mode", None)
+        if set_mode is not None:
+            set_mode(spec.pilot_mode, spec.seed)
+        ctrl = self.baselines.get(spec.controller)
+        if ctrl is not None:
+            ctrl.reset()
+        index = self.recorder.begin_episode(spec.kind, _episode_meta(spec, self.policy.version))
+        self.intake = Intake(self.cfg.telemetry)
+        self._arbiter = ArbiterState()
+        self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
+        self._episode_done.clear()
+        self._next_tick_s = self.clock.now()
+        self._active.set()
+        try:
+            await self._wait_episode_end()
+        finally:
+            self._active.clear()
+            self.link.send(HOLD)
+        stats = self._episode
+        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
+            stats.outcome = await self.link.end_episode()
+        self.recorder.end_episode(stats.outcome)
+        self._episode = None
+        return stats
+
+    async def _wait_episode_end(self) -> None:
+        # The tick sets the event; the bound is generous wall time (lockstep runs fast).
+        limit = self.cfg.run.max_episode_wall_s
+        async with asyncio.timeout(limit):
+            await self._episode_done.wait()
+
+    async def calibrate_cues(self) -> CueThresholds | None:
+        """Cue thresholds from the policy's uncertainty on the demonstration states."""
+        x, _ = self.recorder.buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
+        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        if len(u) < 2:
+            return None
+        lv = self.cfg.cue_levels
+        self.thresholds = calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
+        log.info("cue thresholds calibrated: %s", self.thresholds)
+        return self.thresholds
+
+    # -- the tick -------------------------------------------------------------------------
+    async def _tick_loop(self) -> None:
+        self._next_tick_s = self.clock.now()
+        while True:
+            if not self._active.is_set():
+                await self._active.wait()
+                continue
+            await self.clock.sleep_until(self._next_tick_s)
+            if not self._active.is_set() or self._episode is None:
+                continue
+            await self._tick(self._next_tick_s)
+            self._next_tick_s += self.dt_s
+
+    async def _tick(self, now_s: float) -> None:
+        ep = self._episode
+        assert ep is not None
+        self.intake.update_vehicle(self.link.latest_vehicle())
+        self.intake.update_target(self.link.latest_target())
+        snap = self.intake.snapshot(now_s)
+        x = _state_of(snap, self.cfg)
+        want_policy = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
+        est = await self._estimate(x) if (x is not None and self.policy.ready and want_policy) else None
+        auto_cmd = self._autonomous_command(ep.spec, snap, est)
+        pad = self.gamepad.read(now_s)
+        self._arbiter, decision = arbitrate(
+            self._arbiter,
+            ArbiterInputs(
+                now_s=now_s,
+                kind=ep.spec.kind,
+                pad=pad,
+                auto_cmd=auto_cmd,
+                telemetry_stale=snap.stale,
+                telemetry_land=snap.land,
+            ),
+            self.cfg.arbiter,
+        )
+        cmd, report = apply_envelope(decision.command, snap.vehicle, self.cfg.envelope)
+        self.counters.envelope = self.counters.envelope.add(report)
+        self.link.send(cmd)
+        if decision.request_land and not self._failsafe.is_set():
+            self._failsafe.set()
+        self._update_cue(now_s, est, decision.alert)
+        sample = self._sample(now_s, ep, x, cmd, decision, est)
+        self.recorder.record(sample)
+        self._account(ep, decision.source, est)
+        if self.on_tick is not None:
+            self.on_tick(self, sample)
+        if self._finished(snap, now_s, ep):
+            self._episode_done.set()
+
+    def _autonomous_command(
+        self, spec: EpisodeSpec, snap: Snapshot, est: Estimate | None
+    ) -> VelocityCommand | None:
+        ctrl = self.baselines.get(spec.controller)
+        if ctrl is not None:
+            if snap.vehicle is None or snap.target is None:
+                return None
+            return ctrl.act(_control_input(snap), self.dt_s)
+        if est is None:
+            return None
+        return VelocityCommand.from_seq(est.mean)
+
+    async def _estimate(self, x: tuple[float, ...]) -> Estimate | None:
+        """Ask the inference task; None if it misses the deadline (the arbiter then reuses
+        the last action for at most one tick, then holds)."""
+        fut: asyncio.Future[Estimate] = asyncio.get_running_loop().create_future()
+        if self._infer_q.full():
+            self._infer_q.get_nowait()
+        self._infer_q.put_nowait((x, fut))
+        try:
+            async with asyncio.timeout(self.cfg.run.inference_deadline_s):
+                return await asyncio.shield(fut)
+        except (TimeoutError, asyncio.CancelledError):
+            if not fut.cancelled() and not fut.done():
+                fut.cancel()
+            if asyncio.current_task() is not None and asyncio.current_task().cancelling():  # type: ignore[union-attr]
+                raise
+            self.counters.inference_misses += 1
+            return None
+
+    async def _failsafe_loop(self) -> None:
+        """Flight-stack hold/land when the arbiter asks (stale telemetry beyond land_s)."""
+        while True:
+            await self._failsafe.wait()
+            log.warning("failsafe: asking the flight stack to hold/land")
+            try:
+                async with asyncio.timeout(5.0):
+                    await self.link.hold()
+            except Exception as exc:
+                log.error("failsafe hold failed: %s", exc)
+            self._failsafe.clear()
+            await asyncio.sleep(1.0)
+
+    async def _inference_loop(self) -> None:
+        while True:
+            x, fut = await self._infer_q.get()
+            if fut.done():
+                continue
+            try:
+                est = self.policy.estimate(x)
+            except Exception as exc:  # a bad estimate must not kill the daemon: hold
+                log.error("inference failed: %s", exc)
+                fut.cancel()
+                continue
+            fut.set_result(est)
+            await asyncio.sleep(0)
+
+    def _update_cue(self, now_s: float, est: Estimate | None, alert: bool) -> None:
+        u = est.uncertainty if est is not None else 0.0
+        if est is None and self.policy.ready and self._episode is not None:
+            alert = alert or self._episode.spec.controller == "policy"
+        self._cue_memory, cue = step_cue(
+            self._cue_memory, u, self.thresholds, now_s, self.cfg.cue_levels.debounce, alert
+        )
+        if cue != self.cue:
+            self.cue = cue
+            self._cue_changed.set()
+
+    async def _cue_loop(self) -> None:
+        while True:
+            await self._cue_changed.wait()
+            self._cue_changed.clear()
+            self.cues.show(self.cue)
+
+    def _sample(self, now_s, ep, x, cmd, decision, est) -> Sample:  # type: ignore[no-untyped-def]
+        truth = getattr(self.link, "truth_positions", None)
+        veh_m, pad_m = truth() if truth is not None else ((math.nan,) * 3, (math.nan,) * 3)
+        state = x if x is not None else (math.nan,) * self.cfg.features.n_inputs
+        nan4 = (math.nan,) * 4
+        return Sample(
+            t_s=now_s,
+            episode_index=ep.index,
+            frame_index=ep.ticks,
+            kind=ep.spec.kind,
+            source=decision.source,
+            state=state,
+            action=cmd.as_tuple(),
+            human_action=decision.human_action.as_tuple() if decision.human_action else nan4,
+            policy_mean=tuple(est.mean) if est is not None else nan4,
+            policy_std=tuple(est.std) if est is not None else nan4,
+            uncertainty=est.uncertainty if est is not None else math.nan,
+            cue_leds=self.cue.leds,
+            cue_buzzer=self.cue.buzzer,
+            policy_version=self.policy.version,
+            truth_vehicle_pos_ned_m=veh_m,
+            truth_pad_pos_ned_m=pad_m,
+        )
+
+    def _account(self, ep: EpisodeStats, source: Source, est: Estimate | None) -> None:
+        self.counters.ticks += 1
+        ep.ticks += 1
+        human = source == Source.HUMAN
+        if human:
+            ep.human_ticks += 1
+            ep.intervention_s += self.dt_s if ep.spec.kind != EpisodeKind.DEMONSTRATION else 0
+            if not ep._human_prev and ep.spec.kind != EpisodeKind.DEMONSTRATION:
+                ep.interventions += 1
+        ep._human_prev = human
+        if est is not None and source != Source.HUMAN:
+            ep.uncertainty_sum += est.uncertainty
+            ep.uncertainty_n += 1
+        if self.cue.buzzer:
+            ep.buzzer_ticks += 1
+
+    def _finished(self, snap: Snapshot, now_s: float, ep: EpisodeStats) -> bool:
+        done = getattr(self.link, "episode_done", None)
+        if done is not None:
+            return bool(done)
+        return bool(snap.vehicle is not None and snap.vehicle.landed and ep.ticks > 10)
+
+
+def _state_of(snap: Snapshot, cfg: AppConfig) -> tuple[float, ...] | None:
+    if snap.vehicle is None or snap.target is None or not snap.target.valid:
+        return None
+    return state_vector(
+        snap.target.pad_rel_heading_m, snap.vehicle.yaw_rad, snap.altitude_est_m, cfg.features
+    )
+
+
+def _control_input(snap: Snapshot) -> ControlInput:
+    assert snap.vehicle is not None and snap.target is not None
+    v = snap.vehicle
+    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
+    vn, ve, vd = v.vel_ned_mps
+    return ControlInput(
+        pad_rel_heading_m=snap.target.pad_rel_heading_m,
+        yaw_rad=v.yaw_rad,
+        altitude_m=snap.altitude_est_m,
+        vel_heading_mps=(c * vn + s * ve, -s * vn + c * ve, vd),
+    )
+
+
+def _episode_meta(spec: EpisodeSpec, version: int) -> EpisodeMeta:
+    pad = spec.pad
+    if pad is None:
+        pad_summary = "unknown"
+    elif getattr(pad, "motion", "static") == "static":
+        pad_summary = "static"
+    else:
+        pad_summary = f"{pad.motion} {pad.speed_mps:.2f} m/s"
+    note = f"phase={spec.phase} controller={spec.controller} seed={spec.seed}"
+    return EpisodeMeta(start_pose=spec.start, pad_summary=pad_summary, policy_version=version,
+                       note=note)
