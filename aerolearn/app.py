@@ -8,8 +8,8 @@ configuration names.
 from __future__ import annotations
 
 import os
-from contextlib import asynccontextmanager
 from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -53,8 +53,16 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
 
 
 @asynccontextmanager
-async def open_daemon(cfg: AppConfig, data_dir: str | Path | None = None) -> AsyncIterator[Daemon]:
-    """Build every part, recover the dataset, load the last good policy; close on exit."""
+async def open_daemon(
+    cfg: AppConfig,
+    data_dir: str | Path | None = None,
+    *,
+    gamepad: Any = None,
+    cues: Any = None,
+) -> AsyncIterator[Daemon]:
+    """Build every part, recover the dataset, load the last good policy; close on exit.
+
+    ``gamepad`` / ``cues`` replace the configured backends (tests, tools)."""
     pin_threads(cfg.run.torch_threads)
     root = Path(data_dir or cfg.run.data_dir)
     root.mkdir(parents=True, exist_ok=True)
@@ -62,8 +70,8 @@ async def open_daemon(cfg: AppConfig, data_dir: str | Path | None = None) -> Asy
     link_cfg_cls, link_cls = cfg.link_classes()
     del link_cfg_cls
     link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
-    gamepad = _gamepad_for(cfg, link)
-    cues = make_cue_sink(cfg.cues)
+    gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
+    cues = cues if cues is not None else make_cue_sink(cfg.cues)
     recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
                              fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
     policy = PolicyRuntime(cfg, root / "policies")

@@ -12,8 +12,9 @@ from aerolearn.app import open_daemon
 from aerolearn.buffer import ReplayBuffer
 from aerolearn.dataset import load_dataset
 from aerolearn.errors import AerolearnError
-from aerolearn.service import Daemon
+from aerolearn.service import Daemon, EpisodeStats
 from aerolearn.session import (
+    Phase,
     PhaseResult,
     moving_protocol,
     print_progress,
@@ -22,6 +23,7 @@ from aerolearn.session import (
     summary_table,
 )
 from aerolearn.settings import AppConfig, load_settings
+from aerolearn.status import LiveStatus
 
 
 def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
@@ -43,6 +45,8 @@ async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool
     print(f"aerolearn: {cfg.source} — link {cfg.link_type}, data in {root}", flush=True)
     t0 = time.perf_counter()
     async with open_daemon(cfg) as daemon:
+        origin = time.time() - daemon.clock.now()
+        print(f"aerolearn: daemon clock t=0 at unix {origin:.3f}", flush=True)
         results = await daemon.run(lambda d: _sitl_session(d, cfg))
     print()
     print(summary_table(results))
@@ -55,8 +59,19 @@ async def _sitl_session(d: Daemon, cfg: AppConfig) -> list[PhaseResult]:
     phases = static_protocol(cfg)
     if cfg.session.moving_pad:
         phases += moving_protocol(cfg)
-    progress = print_progress(sys.stdout)
+    live = LiveStatus() if cfg.session.live_status else None
+    plain = print_progress(sys.stdout)
+
+    def progress(phase: Phase, i: int, stats: EpisodeStats) -> None:
+        if live is not None:
+            live.clear()
+        plain(phase, i, stats)
+
+    if live is not None:
+        d.on_tick = lambda daemon, sample: live.tick(sample, daemon.cue, daemon.phase)
     results = await run_phases(d, phases, seed=cfg.run.seed, progress=progress)
+    if live is not None:
+        live.clear()
     for r in results:
         for t in r.trainings:
             print(f"  [{r.phase.name}] {t}")

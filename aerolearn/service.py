@@ -187,6 +187,11 @@ class Daemon:
                     with contextlib.suppress(asyncio.CancelledError, Exception):
                         await f
 
+    @property
+    def phase(self) -> str:
+        """Phase name of the episode in flight ('' between episodes)."""
+        return self._episode.spec.phase if self._episode is not None else ""
+
     def request_stop(self) -> None:
         """Ask the daemon to finish (signal handler, tests)."""
         self._stop.set()
@@ -239,13 +244,18 @@ class Daemon:
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
         self._episode_done.clear()
         self._next_tick_s = self.clock.now()
+        stats = self._episode
         self._active.set()
         try:
             await self._wait_episode_end()
-        finally:
+        except BaseException:  # stopped (signal, timeout, error): keep what was flown
             self._active.clear()
             self.link.send(HOLD)
-        stats = self._episode
+            self.recorder.end_episode(None, interrupted=True)
+            self._episode = None
+            raise
+        self._active.clear()
+        self.link.send(HOLD)
         async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
             stats.outcome = await self.link.end_episode()
         self.recorder.end_episode(stats.outcome)
@@ -277,7 +287,8 @@ class Daemon:
                 await self._active.wait()
                 continue
             await self.clock.sleep_until(self._next_tick_s)
-            if not self._active.is_set() or self._episode is None:
+            if not self._active.is_set() or self._episode is None or self._episode_done.is_set():
+                await asyncio.sleep(0)
                 continue
             await self._tick(self._next_tick_s)
             self._next_tick_s += self.dt_s
@@ -291,6 +302,8 @@ class Daemon:
         x = _state_of(snap, self.cfg)
         want_policy = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
         est = await self._estimate(x) if (x is not None and self.policy.ready and want_policy) else None
+        if ep is not self._episode or self._episode_done.is_set():
+            return  # the episode ended while inference ran: this tick belongs to nobody
         auto_cmd = self._autonomous_command(ep.spec, snap, est)
         pad = self.gamepad.read(now_s)
         self._arbiter, decision = arbitrate(

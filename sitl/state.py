@@ -18,7 +18,8 @@ class TruthState:
     altitude_m: float  # CG height above the surface directly below (pad top or floor)
     pad_pos_ned_m: tuple[float, float, float]  # centre of the pad's top surface
     pad_vel_ned_mps: tuple[float, float, float]
-    pad_rel_heading_m: tuple[float, float, float]  # pad centre − vehicle, heading frame (x fwd, y right, z down)
+    # pad centre − vehicle, heading frame (x fwd, y right, z down)
+    pad_rel_heading_m: tuple[float, float, float]
     rotor_speed_rad_s: tuple[float, float, float, float]
     landed: bool
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from aerolearn.clock import Clock, LockstepClock
-from aerolearn.config import check_positive
+from aerolearn.config import check_positive, check_range
 from aerolearn.errors import LinkError
 from aerolearn.types import (
     HOLD,
@@ -36,11 +36,13 @@ class SimLinkConfig:
     pacing: Literal["lockstep", "realtime"] = "lockstep"
     step_timeout_s: float = 5.0  # wall-clock bound on waiting for the daemon's setpoint
     realtime_step_s: float = 0.004  # simulator step in realtime pacing
+    warmup_s: float = 0.2  # hover this long after reset so every sensor has delivered once
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
         check_positive("step_timeout_s", self.step_timeout_s)
         check_positive("realtime_step_s", self.realtime_step_s)
+        check_range("warmup_s", self.warmup_s, 0.0, 5.0)
 
 
 class SimLink:
@@ -74,8 +76,10 @@ class SimLink:
     async def start_episode(self, start: StartPose | None) -> None:
         if start is None:
             raise LinkError(self.name, "the SITL link needs a start pose for every episode")
-        self._t_offset_s = self.clock.now()
         self.sim.reset(seed=self._episode_seed, start=start, pad=self._pad)
+        self.sim.set_velocity_setpoint(HOLD)
+        self.sim.step(self.cfg.warmup_s)  # like a vehicle already hovering at the start
+        self._t_offset_s = self.clock.now() - self.sim.t_s
         self._setpoint = HOLD
         self._sent.clear()
         self._active = True

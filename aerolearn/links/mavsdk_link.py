@@ -1,0 +1,420 @@
+"""The PX4 / ArduPilot link through MAVSDK 4.x (the native in-process binding).
+
+``mavsdk`` is imported here and nowhere else. MAVSDK 4 runs in-process (no
+mavsdk_server); its asyncio wrappers offload blocking calls to executor threads and feed
+subscriptions through ``call_soon_threadsafe``, so nothing here blocks the event loop.
+Every call to the vehicle is bounded by ``command_timeout_s`` (or the step's own timeout).
+
+Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health) →
+:meth:`run` as a long-lived task (telemetry subscriptions + setpoint streaming) →
+:meth:`start_episode` → :meth:`send` every tick → :meth:`end_episode` → :meth:`close`.
+
+* **start**: ``start = "auto"`` attaches to a vehicle that is armed and in the air, else
+  takes off (MIS_TAKEOFF_ALT set to the start altitude, arm, TAKEOFF, wait for it); then
+  offboard is entered with a zero body-velocity setpoint sent first (PX4 refuses offboard
+  without a setpoint stream); with ``fly_to_start`` the vehicle is flown to the start pose
+  by offboard position setpoints before velocity control begins.
+* **streaming**: the newest :meth:`send` value is sent as VelocityBodyYawspeed at
+  ``setpoint_rate_hz`` (MAVSDK also re-sends the last one at 20 Hz by itself, so the
+  vehicle keeps its > 2 Hz stream even if this loop stalls; if this *process* dies, the
+  stream stops and PX4's COM_OF_LOSS_T failsafe takes over).
+* **telemetry → VehicleState**: LOCAL_POSITION_NED (position, velocity), attitude Euler
+  (yaw), altitude from the downward DISTANCE_SENSOR when fresh (``altitude_source``), else
+  −down; armed; landed = landed state ON_GROUND; ``accel_up_mps2`` from the IMU's specific
+  force rotated by roll and pitch. Timestamps are the link clock at reception.
+* **pad**: LANDING_TARGET read through MAVSDK's MavlinkDirect plugin (present in 4.x; no
+  second port needed), converted to the heading frame with the latest attitude/position
+  (:func:`aerolearn.links.mavlink_target.landing_target_to_heading`).
+* **end / faults**: :meth:`end_episode` lands (if airborne), waits for ON_GROUND and
+  disarms; :meth:`hold` stops offboard (PX4 then holds), falling back to Action.hold.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
+
+from aerolearn.clock import Clock
+from aerolearn.config import check_choice, check_positive, check_range
+from aerolearn.errors import ConfigError, LinkError
+from aerolearn.links.mavlink_target import (
+    LOOPBACK_HOSTS,
+    VehiclePose,
+    landing_target_to_heading,
+)
+from aerolearn.types import (
+    HOLD,
+    LandingOutcome,
+    StartPose,
+    TargetState,
+    VehicleState,
+    VelocityCommand,
+)
+
+T = TypeVar("T")
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class MavsdkLinkConfig:
+    """``[link]`` table for ``type = "mavsdk"`` (see configs/px4.toml for every key)."""
+
+    url: str = "udpin://127.0.0.1:14540"
+    allow_remote: bool = False
+    connect_timeout_s: float = 10.0
+    retries: int = 2
+    retry_delay_s: float = 1.0
+    health_timeout_s: float = 15.0
+    command_timeout_s: float = 5.0
+    start: Literal["auto", "takeoff", "attach"] = "auto"
+    takeoff_timeout_s: float = 30.0
+    fly_to_start: bool = True
+    start_tolerance_m: float = 0.25
+    start_timeout_s: float = 30.0
+    setpoint_rate_hz: float = 50.0
+    landing_target: Literal["mavlink", "none"] = "mavlink"
+    altitude_source: Literal["distance_sensor", "local_position"] = "distance_sensor"
+    distance_sensor_timeout_s: float = 0.5
+    land_timeout_s: float = 60.0
+    disarm_at_end: bool = True
+
+    def __post_init__(self) -> None:
+        _check_url(self.url, self.allow_remote)
+        for key in ("connect_timeout_s", "health_timeout_s", "command_timeout_s",
+                    "takeoff_timeout_s", "start_tolerance_m", "start_timeout_s",
+                    "distance_sensor_timeout_s", "land_timeout_s"):
+            check_positive(key, getattr(self, key))
+        check_range("retries", self.retries, 0, 100)
+        check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)
+        check_range("setpoint_rate_hz", self.setpoint_rate_hz, 2.5, 200.0)
+        check_choice("start", self.start, ("auto", "takeoff", "attach"))
+        check_choice("landing_target", self.landing_target, ("mavlink", "none"))
+        check_choice("altitude_source", self.altitude_source,
+                     ("distance_sensor", "local_position"))
+
+
+def _check_url(url: str, allow_remote: bool) -> None:
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme not in ("udpin", "udpout", "tcpin", "tcpout", "serial"):
+        raise ConfigError("url", f"got {url!r}; expected udpin://H:P, udpout://H:P, "
+                          "tcpin://H:P, tcpout://H:P or serial:///dev/X:BAUD")
+    if scheme != "serial":
+        host = rest.rsplit(":", 1)[0]
+        if not allow_remote and host not in LOOPBACK_HOSTS:
+            raise ConfigError("url", f"host {host!r} is not loopback; set allow_remote = true")
+
+
+class MavsdkLink:
+    """``Link`` to a PX4-like autopilot through MAVSDK 4.x (see the module docstring)."""
+
+    name = "mavsdk"
+
+    def __init__(self, cfg: MavsdkLinkConfig, clock: Clock) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._p: dict[str, Any] = {}  # plugins: telemetry, action, offboard, direct
+        self._setpoint: VelocityCommand = HOLD
+        self._streaming = False
+        self._t_pos: float | None = None  # link clock at the newest position sample
+        self._target: TargetState | None = None
+        self._att = (0.0, 0.0, 0.0)  # roll, pitch, yaw (rad)
+        self._pos = (math.nan, math.nan, math.nan)
+        self._vel = (0.0, 0.0, 0.0)
+        self._range: tuple[float, float] | None = None  # (t_s, metres)
+        self._accel_up = 0.0
+        self._armed_known = False
+        self._armed = False
+        self._landed_state = 0  # MAVSDK LandedState: 1 ON_GROUND, 2 IN_AIR, ...
+        self.flight_mode = ""
+        self.sent_setpoints = 0
+        self.dropped_targets = 0
+
+    # -- connection ---------------------------------------------------------------------
+    async def connect(self) -> None:
+        """Connect (``retries`` extra attempts), then wait for a healthy autopilot."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
+
+        last = "no attempt"
+        for attempt in range(self.cfg.retries + 1):
+            if attempt:
+                await asyncio.sleep(self.cfg.retry_delay_s)
+            conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+            self._mavsdk = Mavsdk(conf)
+            try:
+                async with asyncio.timeout(self.cfg.connect_timeout_s + 1.0):
+                    await self._mavsdk.add_any_connection(self.cfg.url)
+                    self._system = await self._mavsdk.first_autopilot(
+                        timeout_s=self.cfg.connect_timeout_s)
+            except (TimeoutError, MavsdkError) as exc:
+                last = f"{type(exc).__name__}: {exc}"
+                self._system = None
+            if self._system is not None:
+                break
+            last = last if last != "no attempt" else "no autopilot heartbeat"
+            self._destroy()
+        else:
+            raise LinkError(self.name, f"no autopilot on {self.cfg.url} after "
+                            f"{self.cfg.retries + 1} attempt(s) ({last})")
+        self._make_plugins()
+        await self._wait_healthy()
+
+    def _make_plugins(self) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        s = self._system
+        self._p = {"telemetry": TelemetryAsync(s), "action": ActionAsync(s),
+                   "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s)}
+
+    async def _wait_healthy(self) -> None:
+        tel = self._p["telemetry"]
+        try:
+            async with asyncio.timeout(self.cfg.health_timeout_s):
+                async for h in tel.subscribe_health():
+                    if h.is_local_position_ok and h.is_home_position_ok and (
+                            h.is_armable or await tel.armed()):
+                        return
+        except TimeoutError:
+            raise LinkError(self.name, f"autopilot not healthy within "
+                            f"{self.cfg.health_timeout_s} s") from None
+
+    def _destroy(self) -> None:
+        self._p = {}
+        self._system = None
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    async def close(self) -> None:
+        self._streaming = False
+        self._destroy()
+
+    # -- long-running -------------------------------------------------------------------
+    async def run(self) -> None:
+        """Telemetry subscriptions and setpoint streaming until cancelled."""
+        if not self._p:
+            raise LinkError(self.name, "run() before connect()")
+        tel = self._p["telemetry"]
+        consumers: list[tuple[Callable[[], AsyncIterator[Any]], Callable[[Any], None]]] = [
+            (tel.subscribe_position_velocity_ned, self._on_position),
+            (tel.subscribe_attitude_euler, self._on_attitude),
+            (tel.subscribe_distance_sensor, self._on_range),
+            (tel.subscribe_imu, self._on_imu),
+            (tel.subscribe_armed, self._on_armed),
+            (tel.subscribe_landed_state, self._on_landed_state),
+            (tel.subscribe_flight_mode, self._on_flight_mode),
+        ]
+        if self.cfg.landing_target == "mavlink":
+            direct = self._p["direct"]
+            consumers.append((lambda: direct.subscribe_message("LANDING_TARGET"),
+                              self._on_landing_target))
+        async with asyncio.TaskGroup() as tg:
+            for i, (gen, handler) in enumerate(consumers):
+                tg.create_task(_consume(gen, handler), name=f"mavsdk-sub-{i}")
+            tg.create_task(self._stream(), name="mavsdk-setpoints")
+
+    async def _stream(self) -> None:
+        from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
+
+        period = 1.0 / self.cfg.setpoint_rate_hz
+        t_next = self.clock.now()
+        while True:
+            t_next = max(t_next + period, self.clock.now())
+            await self.clock.sleep_until(t_next)
+            if not self._streaming:
+                continue
+            c = self._setpoint
+            sp = VelocityBodyYawspeed(c.forward_mps, c.right_mps, c.down_mps,
+                                      math.degrees(c.yaw_rate_rad_s))
+            await self._bounded(self._p["offboard"].set_velocity_body(sp), "set_velocity_body")
+            self.sent_setpoints += 1
+
+    # -- telemetry handlers -------------------------------------------------------------
+    def _on_position(self, pv: Any) -> None:
+        p, v = pv.position, pv.velocity
+        self._pos = (p.north_m, p.east_m, p.down_m)
+        self._vel = (v.north_m_s, v.east_m_s, v.down_m_s)
+        self._t_pos = self.clock.now()
+
+    def _on_attitude(self, e: Any) -> None:
+        self._att = (math.radians(e.roll_deg), math.radians(e.pitch_deg),
+                     math.radians(e.yaw_deg))
+
+    def _on_range(self, d: Any) -> None:
+        dist = d.current_distance_m
+        if math.isfinite(dist) and d.minimum_distance_m <= dist <= d.maximum_distance_m:
+            self._range = (self.clock.now(), dist)
+
+    def _on_imu(self, imu: Any) -> None:
+        a = imu.acceleration_frd
+        r, p = self._att[0], self._att[1]
+        f_down = -math.sin(p) * a.forward_m_s2 + math.sin(r) * math.cos(p) * a.right_m_s2 \
+            + math.cos(r) * math.cos(p) * a.down_m_s2
+        self._accel_up = -f_down - GRAVITY_MPS2
+
+    def _on_armed(self, armed: bool) -> None:
+        self._armed, self._armed_known = bool(armed), True
+
+    def _on_landed_state(self, state: Any) -> None:
+        self._landed_state = int(state)
+
+    def _on_flight_mode(self, mode: Any) -> None:
+        self.flight_mode = getattr(mode, "name", str(mode))
+
+    def _on_landing_target(self, msg: Any) -> None:
+        try:
+            f = json.loads(msg.fields_json)
+            xyz = (float(f["x"]), float(f["y"]), float(f["z"]))
+            frame, valid = int(f["frame"]), int(f.get("position_valid", 0))
+        except (ValueError, KeyError, TypeError):
+            self.dropped_targets += 1
+            return
+        pose = VehiclePose(self._pos, *self._att) if math.isfinite(self._pos[0]) else None
+        rel = landing_target_to_heading(frame, xyz, pose) if valid else None
+        if rel is None:
+            self.dropped_targets += 1
+            return
+        self._target = TargetState(self.clock.now(), rel, True)
+
+    # -- the Link interface -------------------------------------------------------------
+    def latest_vehicle(self) -> VehicleState | None:
+        """The newest position sample with the newest attitude, range and flags."""
+        if self._t_pos is None:
+            return None
+        alt = -self._pos[2]
+        if self.cfg.altitude_source == "distance_sensor" and self._range is not None:
+            t_r, dist = self._range
+            if self._t_pos - t_r <= self.cfg.distance_sensor_timeout_s:
+                alt = dist
+        return VehicleState(self._t_pos, self._pos, self._vel, self._att[2], alt,
+                            armed=self._armed, landed=self._landed_state == 1,
+                            accel_up_mps2=self._accel_up)
+
+    def latest_target(self) -> TargetState | None:
+        return self._target
+
+    def send(self, cmd: VelocityCommand) -> None:
+        self._setpoint = cmd if cmd.is_finite() else HOLD
+
+    @property
+    def in_air(self) -> bool:
+        return self._landed_state not in (0, 1)
+
+    async def start_episode(self, start: StartPose | None) -> None:
+        await self._wait_for(lambda: self._t_pos is not None and self._landed_state != 0
+                             and self._armed_known, self.cfg.command_timeout_s,
+                             "no position, landed-state and armed telemetry")
+        attach = self.cfg.start == "attach" or (
+            self.cfg.start == "auto" and self.in_air and self._armed)
+        if attach and not (self.in_air and self._armed):
+            raise LinkError(self.name, "start = 'attach' but the vehicle is not flying")
+        if not attach:
+            await self._takeoff(start)
+        await self._enter_offboard()
+        if start is not None and self.cfg.fly_to_start:
+            await self._fly_to(start)
+        self._setpoint = HOLD
+        self._streaming = True
+
+    async def _takeoff(self, start: StartPose | None) -> None:
+        if self.in_air:
+            raise LinkError(self.name, "start = 'takeoff' but the vehicle is already flying")
+        act = self._p["action"]
+        if start is not None:
+            await self._bounded(act.set_takeoff_altitude(start.altitude_m), "set_takeoff_alt")
+        target_m = await self._bounded(act.get_takeoff_altitude(), "get_takeoff_altitude")
+        await self._bounded(act.arm(), "arm")
+        await self._bounded(act.takeoff(), "takeoff")
+        await self._wait_for(lambda: self.in_air
+                             and -self._pos[2] >= target_m - 0.15,
+                             self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
+
+    async def _enter_offboard(self) -> None:
+        from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
+
+        off = self._p["offboard"]
+        await self._bounded(off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)),
+                            "initial setpoint")
+        await self._bounded(off.start(), "offboard start")
+
+    async def _fly_to(self, start: StartPose) -> None:
+        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityBodyYawspeed
+
+        off = self._p["offboard"]
+        target = PositionNedYaw(start.north_m, start.east_m, -start.altitude_m,
+                                math.degrees(start.yaw_rad))
+        await self._bounded(off.set_position_ned(target), "set_position_ned")
+
+        def arrived() -> bool:
+            n, e, d = self._pos
+            err = math.dist((n, e, d), (start.north_m, start.east_m, -start.altitude_m))
+            dyaw = abs(math.remainder(self._att[2] - start.yaw_rad, 2 * math.pi))
+            return err <= self.cfg.start_tolerance_m and dyaw < 0.1 and math.hypot(
+                *self._vel[:2]) < 0.2
+
+        await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose")
+        await self._bounded(off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)),
+                            "zero setpoint")
+
+    async def end_episode(self) -> LandingOutcome | None:
+        """Land (if airborne), wait for the ground, disarm. The link cannot see the pad
+        truth, so the outcome is None (the SITL endpoint reports it)."""
+        self._streaming = False
+        act = self._p["action"]
+        if self.in_air:
+            await self._bounded(act.land(), "land")
+            await self._wait_for(lambda: self._landed_state == 1, self.cfg.land_timeout_s,
+                                 "did not land")
+        if self.cfg.disarm_at_end and self._armed:
+            await self._bounded(act.disarm(), "disarm")
+            await self._wait_for(lambda: not self._armed, self.cfg.command_timeout_s,
+                                 "telemetry still armed after disarm")
+        return None
+
+    async def hold(self) -> None:
+        """Stop offboard (PX4 falls back to Hold); if that fails, command Hold directly."""
+        self._streaming = False
+        self._setpoint = HOLD
+        try:
+            await self._bounded(self._p["offboard"].stop(), "offboard stop")
+        except LinkError:
+            await self._bounded(self._p["action"].hold(), "hold")
+
+    # -- helpers ------------------------------------------------------------------------
+    async def _bounded(self, aw: Awaitable[T], what: str) -> T:
+        from mavsdk.asyncio import MavsdkError
+
+        try:
+            async with asyncio.timeout(self.cfg.command_timeout_s):
+                return await aw
+        except TimeoutError:
+            raise LinkError(self.name, f"{what}: no answer within "
+                            f"{self.cfg.command_timeout_s} s") from None
+        except MavsdkError as exc:
+            raise LinkError(self.name, f"{what}: {exc}") from exc
+
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+        try:
+            async with asyncio.timeout(timeout_s):
+                while not cond():
+                    await asyncio.sleep(0.02)
+        except TimeoutError:
+            raise LinkError(self.name, f"{what} within {timeout_s} s") from None
+
+
+async def _consume(gen: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]) -> None:
+    """Feed every item of one MAVSDK subscription to ``handler``; closes it on exit."""
+    it = gen()
+    try:
+        async for item in it:
+            handler(item)
+    finally:
+        await it.aclose()  # type: ignore[attr-defined]

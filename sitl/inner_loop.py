@@ -1,0 +1,228 @@
+"""Onboard inner loop of the simulated autopilot (PX4-offboard / ROSFlight style).
+
+Cascade, as in PX4's multicopter stack: body-velocity setpoint (heading frame) → NED
+velocity PI → acceleration → thrust vector (tilt-limited) → attitude setpoint (quaternion)
+→ attitude P → body-rate setpoint → rate PID → angular acceleration → torque (nominal
+inertia) → mixer (nominal geometry) → rotor speed commands. The attitude/throttle mode
+(ROSFlight's ROLL_PITCH_YAWRATE_THROTTLE) enters at the attitude setpoint; throttle is
+collective thrust as a fraction of the vehicle's full thrust (linear in thrust).
+
+Rates like a real autopilot: the velocity loop runs at ``velocity_loop_hz`` (50 Hz, PX4's
+position-control rate with a 50 Hz estimator) and the attitude + rate loops at
+``rate_loop_hz`` (250 Hz); the physics runs at a multiple of both. The loop uses the true
+state (an EKF-quality estimate) and knows only the *nominal* mass and geometry, so a payload
+change is rejected by its integrators, as on a real vehicle.
+
+All loop functions use only arithmetic and ``ops`` (see sitl.dynamics) and are shared by
+the scalar and batched SITL. Controller state lives in plain tuples (documented per
+function) so the scalar path stays fast.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from aerolearn.config import check_positive, check_range
+from sitl.dynamics import GRAVITY_MPS2, quat_from_euler
+from sitl.params import ROTOR_SPINS, VehicleParams
+
+
+@dataclass(frozen=True)
+class InnerLoopConfig:
+    """Limits and gains of the simulated autopilot (PX4 defaults where they exist)."""
+
+    rate_loop_hz: float = 250.0
+    velocity_loop_hz: float = 50.0
+    max_speed_xy_mps: float = 2.0
+    max_speed_up_mps: float = 1.0
+    max_speed_down_mps: float = 1.0
+    max_yaw_rate_rad_s: float = 1.5
+    max_tilt_rad: float = 0.6  # ~35°
+    vel_xy_p: float = 2.2  # (m/s²)/(m/s); PX4 MPC_XY_VEL_P_ACC 1.8
+    vel_xy_i: float = 0.6  # (m/s²)/m; PX4 MPC_XY_VEL_I_ACC 0.4
+    vel_xy_i_max_mps2: float = 2.0
+    vel_z_p: float = 4.0  # PX4 MPC_Z_VEL_P_ACC
+    vel_z_i: float = 2.0  # PX4 MPC_Z_VEL_I_ACC
+    vel_z_i_max_mps2: float = 4.0
+    att_p: float = 6.5  # 1/s; PX4 MC_ROLL_P / MC_PITCH_P
+    att_yaw_p: float = 2.8  # PX4 MC_YAW_P
+    max_rate_rad_s: float = 3.5  # roll/pitch rate limit (PX4 MC_ROLLRATE_MAX 220°/s)
+    rate_p: float = 18.0  # (rad/s²)/(rad/s)
+    rate_i: float = 20.0
+    rate_d: float = 0.25  # on measurement
+    rate_i_max_rad_s2: float = 40.0  # ~ PX4 MC_*R_INT_LIM 0.3 of full torque
+    yaw_rate_p: float = 8.0
+    yaw_rate_i: float = 2.0
+    thrust_min_frac: float = 0.08  # of full thrust; PX4 MPC_THR_MIN 0.12
+
+    def __post_init__(self) -> None:
+        for name in ("rate_loop_hz", "velocity_loop_hz", "max_speed_xy_mps", "max_speed_up_mps",
+                     "max_speed_down_mps", "max_yaw_rate_rad_s", "max_rate_rad_s"):
+            check_positive(name, getattr(self, name))
+        check_range("max_tilt_rad", self.max_tilt_rad, 0.05, 1.2)
+        check_range("thrust_min_frac", self.thrust_min_frac, 0.0, 0.5)
+        for name in ("vel_xy_p", "vel_xy_i", "vel_xy_i_max_mps2", "vel_z_p", "vel_z_i",
+                     "vel_z_i_max_mps2", "att_p", "att_yaw_p", "rate_p", "rate_i", "rate_d",
+                     "rate_i_max_rad_s2", "yaw_rate_p", "yaw_rate_i"):
+            check_range(name, getattr(self, name), 0.0)
+
+
+class Gains(NamedTuple):
+    """Inner-loop constants: config plus what the autopilot believes about the vehicle."""
+
+    cfg: InnerLoopConfig
+    mass_kg: float  # nominal
+    inertia: tuple[float, float, float]
+    mix_w2: tuple[tuple[float, float, float, float], ...]  # ω_i² = mix_w2 @ (T, Mx, My, Mz)
+    omega2_min: float
+    omega2_max: float
+    thrust_min_n: float
+    thrust_max_n: float
+    tan_tilt: float
+
+
+def make_gains(cfg: InnerLoopConfig, vp: VehicleParams) -> Gains:
+    """Derive the inner-loop constants from the nominal vehicle."""
+    kf = vp.thrust_coeff_n_s2
+    alloc = [[1.0] * 4, [], [], []]
+    for (x, y, _), spin in zip(vp.rotor_positions_frd_m(), ROTOR_SPINS, strict=True):
+        alloc[1].append(-y)
+        alloc[2].append(x)
+        alloc[3].append(-spin * vp.torque_coeff_nm_s2 / kf)
+    inv = np.linalg.inv(np.array(alloc))
+    r = [[float(v) / kf for v in row] for row in inv]
+    mix = tuple((a, b, c, d) for a, b, c, d in r)
+    tmax = vp.max_thrust_n
+    return Gains(cfg, vp.mass_kg, vp.inertia_kgm2, mix, vp.omega_min_rad_s**2,
+                 vp.omega_max_rad_s**2, cfg.thrust_min_frac * tmax, tmax,
+                 math.tan(cfg.max_tilt_rad))
+
+
+def clamp_velocity(cfg: InnerLoopConfig, f: float, r: float, d: float, yr: float
+                   ) -> tuple[float, float, float, float]:
+    """Clamp a body-velocity setpoint to the limits; non-finite entries become 0 (hold)."""
+    f, r, d, yr = (v if math.isfinite(v) else 0.0 for v in (f, r, d, yr))
+    h = math.hypot(f, r)
+    if h > cfg.max_speed_xy_mps:
+        f, r = f * cfg.max_speed_xy_mps / h, r * cfg.max_speed_xy_mps / h
+    d = min(max(d, -cfg.max_speed_up_mps), cfg.max_speed_down_mps)
+    yr = min(max(yr, -cfg.max_yaw_rate_rad_s), cfg.max_yaw_rate_rad_s)
+    return (f, r, d, yr)
+
+
+def clamp_attitude(cfg: InnerLoopConfig, roll: float, pitch: float, yr: float, thr: float
+                   ) -> tuple[float, float, float, float]:
+    """Clamp an attitude setpoint; non-finite entries become level / zero rate / hover-safe 0."""
+    roll, pitch, yr, thr = (v if math.isfinite(v) else 0.0 for v in (roll, pitch, yr, thr))
+    lim = cfg.max_tilt_rad
+    return (min(max(roll, -lim), lim), min(max(pitch, -lim), lim),
+            min(max(yr, -cfg.max_yaw_rate_rad_s), cfg.max_yaw_rate_rad_s),
+            min(max(thr, 0.0), 1.0))
+
+
+def _clip(ops: Any, x: Any, lim: float) -> Any:
+    return ops.clip(x, -lim, lim)
+
+
+def _wrap(ops: Any, a: Any) -> Any:
+    return ops.atan2(ops.sin(a), ops.cos(a))
+
+
+def velocity_loop(
+    ops: Any, g: Gains, s: tuple[Any, ...], yaw: Any, sp: tuple[Any, Any, Any, Any],
+    integ: tuple[Any, Any, Any, Any], dt: float,
+) -> tuple[tuple[Any, ...], tuple[Any, Any, Any, Any]]:
+    """Velocity PI → tilt-limited thrust vector → attitude setpoint.
+
+    ``sp`` = (forward, right, down, yaw rate) in the heading frame; ``integ`` =
+    (NED acceleration integrators ×3, yaw setpoint). Returns the attitude command
+    (qw, qx, qy, qz, thrust N, yaw-rate feed-forward, yaw gain) and the new ``integ``.
+    """
+    c = g.cfg
+    cy, sy = ops.cos(yaw), ops.sin(yaw)
+    en = cy * sp[0] - sy * sp[1] - s[3]
+    ee = sy * sp[0] + cy * sp[1] - s[4]
+    ed = sp[2] - s[5]
+    i_n = _clip(ops, integ[0] + c.vel_xy_i * en * dt, c.vel_xy_i_max_mps2)
+    i_e = _clip(ops, integ[1] + c.vel_xy_i * ee * dt, c.vel_xy_i_max_mps2)
+    i_d = _clip(ops, integ[2] + c.vel_z_i * ed * dt, c.vel_z_i_max_mps2)
+    an, ae, ad = c.vel_xy_p * en + i_n, c.vel_xy_p * ee + i_e, c.vel_z_p * ed + i_d
+    err = _clip(ops, _wrap(ops, integ[3] + sp[3] * dt - yaw), 0.5)
+    yaw_sp = _wrap(ops, yaw + err)
+    cs, ss = ops.cos(yaw_sp), ops.sin(yaw_sp)
+    af, ar = cs * an + ss * ae, -ss * an + cs * ae
+    up = ops.maximum(GRAVITY_MPS2 - ad, g.thrust_min_n / g.mass_kg)
+    ah = ops.sqrt(af * af + ar * ar)
+    k = ops.minimum(1.0, up * g.tan_tilt / ops.maximum(ah, 1e-9))
+    af, ar = af * k, ar * k
+    pitch = ops.atan2(-af, up)
+    roll = ops.atan2(ar * ops.cos(pitch), up)
+    thrust = ops.minimum(g.mass_kg * ops.sqrt(af * af + ar * ar + up * up), g.thrust_max_n)
+    q = quat_from_euler(ops, roll, pitch, yaw_sp)
+    return (q[0], q[1], q[2], q[3], thrust, sp[3], c.att_yaw_p), (i_n, i_e, i_d, yaw_sp)
+
+
+def attitude_command(
+    ops: Any, g: Gains, yaw: Any, sp: tuple[Any, Any, Any, Any]
+) -> tuple[Any, ...]:
+    """Attitude command of the attitude/throttle mode: (roll, pitch, yaw rate, throttle).
+
+    The heading is not held (yaw gain 0): yaw follows the yaw-rate setpoint alone.
+    """
+    q = quat_from_euler(ops, sp[0], sp[1], yaw)
+    return (q[0], q[1], q[2], q[3], sp[3] * g.thrust_max_n, sp[2], 0.0)
+
+
+def rate_loop(
+    ops: Any, g: Gains, s: tuple[Any, ...], att: tuple[Any, ...],
+    rl: tuple[Any, ...], dt: float,
+) -> tuple[tuple[Any, Any, Any, Any], tuple[Any, ...]]:
+    """Attitude P + rate PID + mixer → rotor speed commands.
+
+    ``att`` is an attitude command (see :func:`velocity_loop`); ``rl`` = (rate integrators
+    ×3, previous body rates ×3). Returns rotor speed commands and the new ``rl``.
+    """
+    c, clip = g.cfg, ops.clip
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    tw, tx, ty, tz = att[0], att[1], att[2], att[3]
+    ew = qw * tw + qx * tx + qy * ty + qz * tz  # conj(q) ⊗ q_sp
+    ex = qw * tx - qx * tw - qy * tz + qz * ty
+    ey = qw * ty + qx * tz - qy * tw - qz * tx
+    ez = qw * tz - qx * ty + qy * tx - qz * tw
+    sg, yr = 2.0 * ops.copysign(1.0, ew), att[5]
+    lr, ly, li = c.max_rate_rad_s, c.max_yaw_rate_rad_s, c.rate_i_max_rad_s2
+    # attitude P plus the yaw-rate feed-forward mapped into body axes (third row of R)
+    p_sp = clip(sg * c.att_p * ex + yr * 2.0 * (qx * qz - qw * qy), -lr, lr)
+    q_sp = clip(sg * c.att_p * ey + yr * 2.0 * (qy * qz + qw * qx), -lr, lr)
+    r_sp = clip(sg * att[6] * ez + yr * (1.0 - 2.0 * (qx * qx + qy * qy)), -ly, ly)
+    p, q, r = s[10], s[11], s[12]
+    ep, eq, er = p_sp - p, q_sp - q, r_sp - r
+    ip = clip(rl[0] + c.rate_i * ep * dt, -li, li)
+    iq = clip(rl[1] + c.rate_i * eq * dt, -li, li)
+    ir = clip(rl[2] + c.yaw_rate_i * er * dt, -li, li)
+    kd = c.rate_d / dt
+    ixx, iyy, izz = g.inertia
+    mx = ixx * (c.rate_p * ep + ip - kd * (p - rl[3]))
+    my = iyy * (c.rate_p * eq + iq - kd * (q - rl[4]))
+    mz = izz * (c.yaw_rate_p * er + ir)
+    return mixer(ops, g, att[4], mx, my, mz), (ip, iq, ir, p, q, r)
+
+
+def mixer(ops: Any, g: Gains, thrust: Any, mx: Any, my: Any, mz: Any
+          ) -> tuple[Any, Any, Any, Any]:
+    """Allocate collective thrust and moments to rotors; saturate; thrust → speed command.
+
+    ``g.mix_w2`` is the inverse allocation divided by the thrust coefficient, so each row
+    gives ω² directly; ω² is clipped to the motor range (plain saturation, no airmode).
+    """
+    lo, hi = g.omega2_min, g.omega2_max
+    clip, sq = ops.clip, ops.sqrt
+    a, b, c, d = g.mix_w2
+    return (sq(clip(a[0] * thrust + a[1] * mx + a[2] * my + a[3] * mz, lo, hi)),
+            sq(clip(b[0] * thrust + b[1] * mx + b[2] * my + b[3] * mz, lo, hi)),
+            sq(clip(c[0] * thrust + c[1] * mx + c[2] * my + c[3] * mz, lo, hi)),
+            sq(clip(d[0] * thrust + d[1] * mx + d[2] * my + d[3] * mz, lo, hi)))

@@ -1,0 +1,1 @@
+"""ROSflight firmware dialect (``rosflight.xml``) and its generated Python module."""

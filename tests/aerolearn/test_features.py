@@ -1,0 +1,71 @@
+"""Policy input/output vectors: encodings, wrap-around, validation."""
+
+import math
+
+import pytest
+
+from aerolearn.config import from_mapping
+from aerolearn.errors import ConfigError
+from aerolearn.features import OUTPUT_NAMES, FeatureSpec, state_vector, wrap_angle_rad
+from aerolearn.types import VelocityCommand
+
+
+def test_default_is_sincos_with_five_named_inputs() -> None:
+    spec = FeatureSpec()
+    assert spec.yaw_encoding == "sincos"
+    pad = ("pad_x_forward_m", "pad_y_right_m")
+    assert spec.input_names == (*pad, "yaw_sin", "yaw_cos", "altitude_m")
+    assert spec.n_inputs == 5
+    assert FeatureSpec("raw").input_names == (*pad, "yaw_rad", "altitude_m")
+
+
+def test_state_vector_values_in_spec_order() -> None:
+    x = state_vector((1.5, -0.5, 0.2), math.pi / 2, 3.0)
+    assert x == pytest.approx((1.5, -0.5, 1.0, 0.0, 3.0), abs=1e-12)
+    assert state_vector((1.5, -0.5), 0.3, 3.0, FeatureSpec("raw")) == (1.5, -0.5, 0.3, 3.0)
+
+
+def test_sincos_is_continuous_across_pi_raw_is_not() -> None:
+    eps = 1e-4
+    a = state_vector((0, 0), math.pi - eps, 1.0)
+    b = state_vector((0, 0), -math.pi + eps, 1.0)
+    assert max(abs(p - q) for p, q in zip(a, b, strict=True)) < 3 * eps
+    ra = state_vector((0, 0), math.pi - eps, 1.0, FeatureSpec("raw"))
+    rb = state_vector((0, 0), -math.pi + eps, 1.0, FeatureSpec("raw"))
+    assert abs(ra[2] - rb[2]) > 6.0  # the documented 2π jump
+
+
+@pytest.mark.parametrize(
+    ("angle", "wrapped"),
+    [(0.0, 0.0), (math.pi, math.pi), (-math.pi, math.pi), (1.5 * math.pi, -0.5 * math.pi),
+     (-2.5 * math.pi, -0.5 * math.pi), (7.0, 7.0 - 2 * math.pi)],
+)
+def test_wrap_angle_into_half_open_interval(angle: float, wrapped: float) -> None:
+    w = wrap_angle_rad(angle)
+    assert w == pytest.approx(wrapped, abs=1e-12)
+    assert -math.pi < w <= math.pi
+
+
+def test_non_finite_yaw_passes_through_as_nan() -> None:
+    for spec in (FeatureSpec(), FeatureSpec("raw")):
+        x = state_vector((1.0, 2.0), math.inf, 1.0, spec)
+        assert all(math.isnan(v) for v in x[2:-1])
+        assert x[0] == 1.0 and x[-1] == 1.0
+
+
+def test_bad_pad_vector_is_rejected() -> None:
+    with pytest.raises(ValueError, match="2 or 3 entries"):
+        state_vector((1.0,), 0.0, 1.0)
+
+
+def test_bad_encoding_names_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"\[yaw_encoding\].*'sincos'"):
+        FeatureSpec("degrees")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"features.yaw_encoding"):
+        from_mapping(FeatureSpec, {"yaw_encoding": "deg"}, prefix="features")
+
+
+def test_output_axes_match_velocity_command() -> None:
+    cmd = VelocityCommand(1.0, 2.0, 3.0, 4.0)
+    assert OUTPUT_NAMES == ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
+    assert tuple(getattr(cmd, n) for n in OUTPUT_NAMES) == cmd.as_tuple()
