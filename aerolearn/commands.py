@@ -48,6 +48,9 @@ async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool
         origin = time.time() - daemon.clock.now()
         print(f"aerolearn: daemon clock t=0 at unix {origin:.3f}", flush=True)
         results = await daemon.run(lambda d: _sitl_session(d, cfg))
+    if results is None:
+        print("\naerolearn: stopped by signal; data saved in", root, flush=True)
+        return 130
     print()
     print(summary_table(results))
     uncertainty_line(results)

@@ -24,6 +24,7 @@ import contextlib
 import logging
 import math
 import signal
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -63,6 +64,7 @@ class TickCounters:
 
     ticks: int = 0
     inference_misses: int = 0
+    missed_ticks: int = 0
     envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
 
 
@@ -140,14 +142,18 @@ class Daemon:
             asyncio.Queue(maxsize=1)
         )
         self._stop = asyncio.Event()
+        self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
+        self.timing: list[tuple[float, float]] | None = None  # (lateness, latency) per tick
 
     # -- lifecycle ------------------------------------------------------------------------
-    async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T:
-        """Run every task and ``session(self)``; return the session's result.
+    async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
+        """Run every task and ``session(self)``; return the session's result, or None if a
+        signal (SIGINT/SIGTERM, :meth:`request_stop`) stopped it first.
 
-        SIGINT/SIGTERM stop the session; cleanup (hold, cues off, journal flushed, policy
-        saved) runs in ``finally`` whatever happened.
+        Cleanup (hold, cues off, gamepad closed, open episode saved as interrupted, journal
+        flushed) runs in ``finally`` whatever happened. A task that fails stops the daemon
+        and its exception is raised here (not wrapped in an ExceptionGroup).
         """
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
@@ -164,27 +170,32 @@ class Daemon:
                 ]
                 main = tg.create_task(self._session_until_stop(session), name="session")
                 try:
-                    return await main
+                    result = await main
                 finally:
                     for w in workers:
                         w.cancel()
+            return result
+        except BaseExceptionGroup as group:
+            raise _first_error(group) from None
         finally:
             await self._cleanup()
             self._remove_signals(loop)
 
-    async def _session_until_stop(self, session: Callable[[Daemon], Awaitable[T]]) -> T:
+    async def _session_until_stop(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
         sess = asyncio.ensure_future(session(self))
         stop = asyncio.ensure_future(self._stop.wait())
         try:
             done, _ = await asyncio.wait({sess, stop}, return_when=asyncio.FIRST_COMPLETED)
             if sess in done:
                 return sess.result()
-            raise KeyboardInterrupt("stopped by signal")
+            log.warning("stop requested: ending the session")
+            self.stopped = True
+            return None
         finally:
             for f in (sess, stop):
                 if not f.done():
                     f.cancel()
-                    with contextlib.suppress(asyncio.CancelledError, Exception):
+                    with contextlib.suppress(asyncio.CancelledError):
                         await f
 
     @property
@@ -290,8 +301,19 @@ class Daemon:
             if not self._active.is_set() or self._episode is None or self._episode_done.is_set():
                 await asyncio.sleep(0)
                 continue
-            await self._tick(self._next_tick_s)
+            if self.timing is None:
+                await self._tick(self._next_tick_s)
+            else:
+                wake = time.perf_counter()
+                late_s = self.clock.now() - self._next_tick_s
+                await self._tick(self._next_tick_s)
+                self.timing.append((late_s, time.perf_counter() - wake))
             self._next_tick_s += self.dt_s
+            behind = self.clock.now() - self._next_tick_s
+            if behind > self.dt_s:  # real time only: skip what cannot be caught up, count it
+                skipped = int(behind / self.dt_s)
+                self.counters.missed_ticks += skipped
+                self._next_tick_s += skipped * self.dt_s
 
     async def _tick(self, now_s: float) -> None:
         ep = self._episode
@@ -451,6 +473,16 @@ class Daemon:
         if done is not None:
             return bool(done)
         return bool(snap.vehicle is not None and snap.vehicle.landed and ep.ticks > 10)
+
+
+def _first_error(group: BaseExceptionGroup) -> BaseException:
+    """The first real failure inside a (nested) exception group."""
+    for exc in group.exceptions:
+        if isinstance(exc, BaseExceptionGroup):
+            return _first_error(exc)
+        if not isinstance(exc, asyncio.CancelledError):
+            return exc
+    return group
 
 
 def _state_of(snap: Snapshot, cfg: AppConfig) -> tuple[float, ...] | None:

@@ -186,6 +186,8 @@ def summary_table(results: Sequence[PhaseResult]) -> str:
             f"{'σr cm':>7s} {'v_td':>5s} {'t s':>5s} {'uncert.':>9s} {'interv.':>7s}")
     lines = [head, "-" * len(head)]
     for r in results:
+        if not r.episodes:
+            continue
         s = summarise(r)
         lines.append(
             f"{s.name:>16s} {s.n:3d} {s.landed_on_pad:3d}/{s.n:<2d} {s.mean_x_cm:7.1f} {s.mean_y_cm:7.1f} "

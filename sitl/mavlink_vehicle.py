@@ -285,7 +285,7 @@ class MavlinkVehicle:
         m = self._mav2
         msg_id, interval_us = _as_int(params[0]), params[1]
         if msg_id is None or msg_id not in self._streams or not math.isfinite(interval_us):
-            return m.MAV_RESULT_DENIED
+            return int(m.MAV_RESULT_DENIED)
         if interval_us < 0:
             self._streams[msg_id] = 0.0
         elif interval_us == 0:
@@ -293,7 +293,7 @@ class MavlinkVehicle:
         else:
             self._streams[msg_id] = max(interval_us * 1e-6, self.cfg.physics_dt_s)
         self._next_due[msg_id] = self.t_s
-        return m.MAV_RESULT_ACCEPTED
+        return int(m.MAV_RESULT_ACCEPTED)
 
 
 def _as_int(x: float) -> int | None:

@@ -17,7 +17,9 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 * **streaming**: the newest :meth:`send` value is sent as VelocityBodyYawspeed at
   ``setpoint_rate_hz`` (MAVSDK also re-sends the last one at 20 Hz by itself, so the
   vehicle keeps its > 2 Hz stream even if this loop stalls; if this *process* dies, the
-  stream stops and PX4's COM_OF_LOSS_T failsafe takes over).
+  stream stops and PX4's COM_OF_LOSS_T failsafe takes over). A :meth:`send` older than
+  ``setpoint_timeout_s`` is replaced by HOLD (zero velocity): a stalled tick never leaves
+  the vehicle flying its last command. Failed sends are counted, not fatal.
 * **telemetry → VehicleState**: LOCAL_POSITION_NED (position, velocity), attitude Euler
   (yaw), altitude from the downward DISTANCE_SENSOR when fresh (``altitude_source``), else
   −down; armed; landed = landed state ON_GROUND; ``accel_up_mps2`` from the IMU's specific
@@ -76,6 +78,7 @@ class MavsdkLinkConfig:
     start_tolerance_m: float = 0.25
     start_timeout_s: float = 30.0
     setpoint_rate_hz: float = 50.0
+    setpoint_timeout_s: float = 0.5
     landing_target: Literal["mavlink", "none"] = "mavlink"
     altitude_source: Literal["distance_sensor", "local_position"] = "distance_sensor"
     distance_sensor_timeout_s: float = 0.5
@@ -86,7 +89,7 @@ class MavsdkLinkConfig:
         _check_url(self.url, self.allow_remote)
         for key in ("connect_timeout_s", "health_timeout_s", "command_timeout_s",
                     "takeoff_timeout_s", "start_tolerance_m", "start_timeout_s",
-                    "distance_sensor_timeout_s", "land_timeout_s"):
+                    "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s"):
             check_positive(key, getattr(self, key))
         check_range("retries", self.retries, 0, 100)
         check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)
@@ -113,7 +116,11 @@ class MavsdkLink:
 
     name = "mavsdk"
 
-    def __init__(self, cfg: MavsdkLinkConfig, clock: Clock) -> None:
+    def __init__(self, cfg: MavsdkLinkConfig, clock: Clock, *, tick_hz: float | None = None,
+                 seed: int = 0) -> None:
+        """``tick_hz`` and ``seed`` come with the daemon's common link constructor; a hardware
+        link needs neither (its stream rate is its own config's)."""
+        del tick_hz, seed
         self.cfg = cfg
         self.clock = clock
         self._mavsdk: Any = None
@@ -132,7 +139,10 @@ class MavsdkLink:
         self._armed = False
         self._landed_state = 0  # MAVSDK LandedState: 1 ON_GROUND, 2 IN_AIR, ...
         self.flight_mode = ""
+        self._t_setpoint = -math.inf  # link clock of the newest send()
         self.sent_setpoints = 0
+        self.failed_setpoints = 0
+        self.stale_setpoints = 0
         self.dropped_targets = 0
 
     # -- connection ---------------------------------------------------------------------
@@ -222,6 +232,9 @@ class MavsdkLink:
             tg.create_task(self._stream(), name="mavsdk-setpoints")
 
     async def _stream(self) -> None:
+        """Send the newest setpoint at ``setpoint_rate_hz``; a failed send is counted and
+        retried on the next period (a radio dropout must not end telemetry intake); a
+        setpoint older than ``setpoint_timeout_s`` (the daemon's tick stalled) becomes HOLD."""
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
 
         period = 1.0 / self.cfg.setpoint_rate_hz
@@ -232,10 +245,17 @@ class MavsdkLink:
             if not self._streaming:
                 continue
             c = self._setpoint
+            if self.clock.now() - self._t_setpoint > self.cfg.setpoint_timeout_s:
+                c = HOLD
+                self.stale_setpoints += 1
             sp = VelocityBodyYawspeed(c.forward_mps, c.right_mps, c.down_mps,
                                       math.degrees(c.yaw_rate_rad_s))
-            await self._bounded(self._p["offboard"].set_velocity_body(sp), "set_velocity_body")
-            self.sent_setpoints += 1
+            try:
+                await self._bounded(self._p["offboard"].set_velocity_body(sp),
+                                    "set_velocity_body")
+                self.sent_setpoints += 1
+            except LinkError:
+                self.failed_setpoints += 1
 
     # -- telemetry handlers -------------------------------------------------------------
     def _on_position(self, pv: Any) -> None:
@@ -303,6 +323,7 @@ class MavsdkLink:
 
     def send(self, cmd: VelocityCommand) -> None:
         self._setpoint = cmd if cmd.is_finite() else HOLD
+        self._t_setpoint = self.clock.now()
 
     @property
     def in_air(self) -> bool:
@@ -321,7 +342,7 @@ class MavsdkLink:
         await self._enter_offboard()
         if start is not None and self.cfg.fly_to_start:
             await self._fly_to(start)
-        self._setpoint = HOLD
+        self.send(HOLD)
         self._streaming = True
 
     async def _takeoff(self, start: StartPose | None) -> None:

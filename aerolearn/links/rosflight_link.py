@@ -15,7 +15,8 @@ altitude control is the companion's job (DESIGN.md §5). This link:
   timestamps (so it is in the board's time, also when the SITL runs faster than real
   time), and one OFFBOARD_CONTROL in ROLL_PITCH_YAWRATE_THROTTLE is sent. No command is
   sent while the mocap state or the range reading is stale (``state_timeout_s``): the
-  firmware's 100 ms OFFBOARD_TIMEOUT then hands control back to RC — the safe failure;
+  firmware's 100 ms OFFBOARD_TIMEOUT then hands control back to RC — the safe failure; a
+  :meth:`send` older than ``setpoint_timeout_s`` is flown as HOLD (REEF hover);
 * altitude for REEF is the downward range (SMALL_RANGE) when fresh and inside its limits,
   else mocap height (``altitude_source``).
 
@@ -77,6 +78,7 @@ class RosflightLinkConfig:
     connect_timeout_s: float = 5.0
     state_timeout_s: float = 0.3
     max_dt_s: float = 0.1
+    setpoint_timeout_s: float = 0.5
     altitude_source: Literal["range", "mocap"] = "range"
     hold_action: Literal["rc", "hover"] = "rc"
     fly_to_start: bool = False
@@ -94,7 +96,8 @@ class RosflightLinkConfig:
         parse_udp_url(f"udpin:{self.board}", key="board", allow_remote=self.allow_remote)
         for key in ("system_id", "component_id", "board_system_id"):
             check_range(key, getattr(self, key), 1, 255)
-        for key in ("connect_timeout_s", "state_timeout_s", "max_dt_s", "start_gain_per_s",
+        for key in ("connect_timeout_s", "state_timeout_s", "max_dt_s", "setpoint_timeout_s",
+                    "start_gain_per_s",
                     "start_speed_mps", "start_tolerance_m", "start_timeout_s",
                     "land_speed_mps", "landed_altitude_m", "land_timeout_s",
                     "disarm_timeout_s"):
@@ -108,7 +111,11 @@ class RosflightLink:
 
     name = "rosflight"
 
-    def __init__(self, cfg: RosflightLinkConfig, clock: Clock) -> None:
+    def __init__(self, cfg: RosflightLinkConfig, clock: Clock, *, tick_hz: float | None = None,
+                 seed: int = 0) -> None:
+        """``tick_hz`` and ``seed`` come with the daemon's common link constructor; a hardware
+        link needs neither (its stream rate is its own config's)."""
+        del tick_hz, seed
         from sitl.rosflight.dialect import load_dialect  # the generated dialect module
 
         self.cfg, self.clock = cfg, clock
@@ -128,7 +135,9 @@ class RosflightLink:
         self._accel_up = 0.0
         self._t_heartbeat = -math.inf
         self.status: Any = None  # last ROSFLIGHT_STATUS
+        self._t_setpoint = -math.inf
         self.commands_sent = 0
+        self.stale_setpoints = 0
         self.foreign = 0
         self.skipped_stale = 0
 
@@ -193,8 +202,12 @@ class RosflightLink:
         if self.clock.now() - state.t_s > self.cfg.state_timeout_s:
             self.skipped_stale += 1
             return  # stale mocap: let OFFBOARD_TIMEOUT hand control to RC
+        sp = self._setpoint
+        if self.clock.now() - self._t_setpoint > self.cfg.setpoint_timeout_s:
+            sp = HOLD  # the daemon's tick stalled: hover rather than fly the last command
+            self.stale_setpoints += 1
         vel_h = ned_to_heading(state.vel_ned_mps, state.yaw_rad)
-        out = self.reef.update(self._setpoint, vel_h, state.altitude_m, t_board_s - last,
+        out = self.reef.update(sp, vel_h, state.altitude_m, t_board_s - last,
                                yaw_rad=state.yaw_rad)
         self.endpoint.send(self.d.MAVLink_offboard_control_message(
             MODE_ROLL_PITCH_YAWRATE_THROTTLE, 0, out.roll_rad, out.pitch_rad,
@@ -226,6 +239,7 @@ class RosflightLink:
 
     def send(self, cmd: VelocityCommand) -> None:
         self._setpoint = cmd if cmd.is_finite() else HOLD
+        self._t_setpoint = self.clock.now()
 
     @property
     def offboard_active(self) -> bool:
@@ -238,11 +252,11 @@ class RosflightLink:
             raise LinkError(self.name, "the vehicle must be armed and hovering under RC "
                             "(ROSflight arms only from the transmitter)")
         self.reef.reset()
-        self._setpoint = HOLD
+        self.send(HOLD)
         self._active = True
         if start is not None and self.cfg.fly_to_start:
             await self._fly_to(start)
-        self._setpoint = HOLD
+        self.send(HOLD)
 
     async def _fly_to(self, start: StartPose) -> None:
         c = self.cfg
@@ -261,7 +275,7 @@ class RosflightLink:
                 v[0], v[1] = v[0] * c.start_speed_mps / h, v[1] * c.start_speed_mps / h
             v[2] = max(-c.start_speed_mps, min(c.start_speed_mps, v[2]))
             f, r, dn = ned_to_heading((v[0], v[1], v[2]), s.yaw_rad)
-            self._setpoint = VelocityCommand(f, r, dn, 0.0)
+            self.send(VelocityCommand(f, r, dn, 0.0))
             return False
 
         await self._wait_for(step, c.start_timeout_s, "did not reach the start pose")
@@ -271,9 +285,14 @@ class RosflightLink:
         c = self.cfg
         state = self.latest_vehicle()
         if state is not None and not state.landed and self._active:
-            self._setpoint = VelocityCommand(0.0, 0.0, c.land_speed_mps, 0.0)
-            await self._wait_for(lambda: (s := self.latest_vehicle()) is not None and s.landed,
-                                 c.land_timeout_s, "did not land")
+            descend = VelocityCommand(0.0, 0.0, c.land_speed_mps, 0.0)
+
+            def landed() -> bool:
+                self.send(descend)  # keep the setpoint fresh while we wait
+                s = self.latest_vehicle()
+                return s is not None and s.landed
+
+            await self._wait_for(landed, c.land_timeout_s, "did not land")
         self._active = False
         await self._wait_for(lambda: self.status is not None and not self.status.armed,
                              c.disarm_timeout_s, "not disarmed by the pilot")
@@ -282,7 +301,7 @@ class RosflightLink:
     async def hold(self) -> None:
         if self.cfg.hold_action == "rc":
             self._active = False  # OFFBOARD_TIMEOUT: RC (the safety pilot) takes over
-        self._setpoint = HOLD
+        self.send(HOLD)
 
     async def _wait_for(self, cond: Any, timeout_s: float, what: str) -> None:
         try:

@@ -1,0 +1,150 @@
+"""Control-tick latency at 50 Hz in real time, with and without the trainer training.
+
+DESIGN.md §8 budget: tick (state in → setpoint out) p99 ≤ 2 ms and no missed ticks over
+5 minutes with the trainer running. Steps:
+
+1. lockstep (fast): 10 simulated demonstrations + the first training → a data dir;
+2. real time, anchor: policy rollouts for ``--anchor-s`` wall seconds, trainer idle;
+3. real time, loaded: policy rollouts for ``--loaded-s`` wall seconds while the trainer
+   retrains back to back (10 epochs on the demonstrations replicated to ≈ 20k samples).
+
+Prints lateness (wake-up after the scheduled time) and latency (tick start → setpoint
+sent and sample recorded) percentiles per step, missed ticks, and loaded/anchor ratios.
+
+    .venv/bin/python tools/bench_loop.py [--loaded-s 120] [--anchor-s 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
+
+from aerolearn.app import open_daemon  # noqa: E402
+from aerolearn.buffer import ReplayBuffer  # noqa: E402
+from aerolearn.service import Daemon, EpisodeSpec  # noqa: E402
+from aerolearn.session import run_phases, static_protocol  # noqa: E402
+from aerolearn.settings import AppConfig, load_settings  # noqa: E402
+from aerolearn.types import EpisodeKind  # noqa: E402
+from sitl.pad import PadConfig  # noqa: E402
+from sitl.starts import ring_starts  # noqa: E402
+
+
+def _lockstep_demos(cfg: AppConfig, root: Path) -> None:
+    async def go() -> None:
+        async with open_daemon(cfg, root) as d:
+            await d.run(lambda dd: run_phases(dd, static_protocol(cfg)[:1], seed=0))
+
+    asyncio.run(go())
+
+
+def _replicated(buf: ReplayBuffer, target: int) -> ReplayBuffer:
+    out = ReplayBuffer(buf.state_dim)
+    cols = buf.columns()
+    reps = max(1, target // max(1, len(cols)))
+    for r in range(reps):
+        shifted = replace(cols, episode_index=cols.episode_index + 1000 * (r + 1))
+        out.load_episodes(shifted)
+    return out
+
+
+async def _fly_for(d: Daemon, seconds: float, seed: int) -> int:
+    t_end = time.monotonic() + seconds
+    episodes = 0
+    for start in ring_starts(seed, 1000):
+        if time.monotonic() >= t_end:
+            break
+        spec = EpisodeSpec(EpisodeKind.AUTONOMOUS, start, seed=seed + episodes, phase="bench",
+                           pad=PadConfig(), pilot_mode="off")
+        await d.fly_episode(spec)
+        episodes += 1
+    return episodes
+
+
+async def _trainer_load(d: Daemon, data: ReplayBuffer, stop: asyncio.Event) -> int:
+    n = 0
+    while not stop.is_set():
+        await d.policy.train_now(data, d.cfg.trainer.finetune_epochs)
+        n += 1
+    return n
+
+
+async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None) -> dict[str, float]:
+    d.timing = []
+    missed0 = d.counters.missed_ticks
+    stop = asyncio.Event()
+    trainer = asyncio.create_task(_trainer_load(d, load, stop)) if load is not None else None
+    t0 = time.monotonic()
+    episodes = await _fly_for(d, seconds, seed=11 if load is None else 23)
+    stop.set()
+    trainings = await trainer if trainer is not None else 0
+    arr = np.asarray(d.timing)
+    d.timing = None
+    late_ms, lat_ms = 1e3 * arr[:, 0], 1e3 * arr[:, 1]
+    return {
+        "wall_s": time.monotonic() - t0, "ticks": len(arr), "episodes": episodes,
+        "trainings": trainings, "missed": d.counters.missed_ticks - missed0,
+        "lat_p50": float(np.percentile(lat_ms, 50)), "lat_p99": float(np.percentile(lat_ms, 99)),
+        "lat_max": float(lat_ms.max()), "late_p99": float(np.percentile(late_ms, 99)),
+        "late_max": float(late_ms.max()),
+    }
+
+
+def _print(name: str, r: dict[str, float]) -> None:
+    print(f"{name:>8s}: {r['wall_s']:6.1f} s, {r['ticks']:6.0f} ticks, {r['episodes']:3.0f} episodes, "
+          f"{r['trainings']:3.0f} trainings | latency p50 {r['lat_p50']:.3f} p99 {r['lat_p99']:.3f} "
+          f"max {r['lat_max']:.2f} ms | lateness p99 {r['late_p99']:.2f} max {r['late_max']:.2f} ms"
+          f" | missed ticks {r['missed']:.0f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--anchor-s", type=float, default=30.0)
+    ap.add_argument("--loaded-s", type=float, default=120.0)
+    ap.add_argument("--config", default="configs/sitl.toml")
+    args = ap.parse_args()
+    base = load_settings(args.config)
+    base = replace(base, session=replace(base.session, live_status=False))
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        t0 = time.perf_counter()
+        _lockstep_demos(base, root)
+        print(f"lockstep demos + first training: {time.perf_counter() - t0:.1f} s", flush=True)
+        rt = replace(base, link=replace(base.link, pacing="realtime"),
+                     run=replace(base.run, inference_deadline_s=0.01))
+
+        async def go() -> tuple[dict[str, float], dict[str, float]]:
+            async with open_daemon(rt, root) as d:
+                load = _replicated(d.recorder.buffer, 20_000)
+                print(f"trainer load: {len(load)} samples × {rt.trainer.finetune_epochs} epochs "
+                      "per refresh, back to back", flush=True)
+
+                async def both(dd: Daemon) -> tuple[dict[str, float], dict[str, float]]:
+                    return await _step(dd, args.anchor_s, None), await _step(dd, args.loaded_s, load)
+
+                res = await d.run(both)
+                assert res is not None
+                return res
+
+        anchor, loaded = asyncio.run(go())
+    _print("anchor", anchor)
+    _print("loaded", loaded)
+    print(f"ratio loaded/anchor: latency p99 {loaded['lat_p99'] / anchor['lat_p99']:.2f}×, "
+          f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×")
+    print("budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
+          f"running → p99 {loaded['lat_p99']:.3f} ms, missed {loaded['missed']:.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
