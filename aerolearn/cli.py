@@ -45,9 +45,12 @@ def _parser() -> argparse.ArgumentParser:
     info = ds_sub.add_parser("info", help="episodes, samples, outcomes")
     info.add_argument("dataset")
 
-    sitl = sub.add_parser("sitl", help="the SITL: demo, or a MAVLink/ROSFlight vehicle endpoint")
+    sitl = sub.add_parser(
+        "sitl", help="the SITL: 'demo', or a vehicle endpoint: --mavlink URL --gcs URL | rosflight",
+        description="aerolearn sitl demo | aerolearn sitl --mavlink udpout:127.0.0.1:14540 "
+        "--gcs udpout:127.0.0.1:14550 [...] | aerolearn sitl rosflight [...] "
+        "(see python -m sitl.mavlink_cli --help)")
     sitl.add_argument("what", nargs="?", default=None, help="'demo' for the pilot demo")
-    sitl.add_argument("rest", nargs=argparse.REMAINDER)
 
     exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
     exp.add_argument("which", choices=["paper"])
@@ -62,6 +65,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["sitl"] and argv[1:2] not in (["demo"], ["-h"], ["--help"]):
+        from sitl.mavlink_cli import main as endpoint_main  # its own option parser
+
+        return int(endpoint_main(argv[1:]) or 0)
     args = _parser().parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -96,7 +104,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(dataset_info(Path(args.dataset)))
         return 0
     if args.cmd == "sitl":
-        return _sitl(args.what, args.rest)
+        from sitl.demo import run_demo
+
+        run_demo()
+        return 0
     if args.cmd == "experiment":
         from aerolearn.experiment import cmd_experiment
 
@@ -106,18 +117,6 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return cmd_plot(args.dir)
     raise AssertionError(args.cmd)
-
-
-def _sitl(what: str | None, rest: list[str]) -> int:
-    if what == "demo":
-        from sitl.demo import run_demo
-
-        run_demo()
-        return 0
-    from sitl.mavlink_cli import main as mavlink_main
-
-    argv = ([what] if what else []) + rest
-    return int(mavlink_main(argv) or 0)
 
 
 if __name__ == "__main__":

@@ -93,6 +93,13 @@ class PolicyRuntime:
             raise RuntimeError("no policy yet")
         return est.estimate(x)
 
+    async def refresh_masks(self) -> None:
+        """New MC-dropout mask bank, drawn off the loop (called between episodes): the MC
+        noise is frozen within an episode, fresh across episodes."""
+        est = self.estimator
+        if est is not None:
+            await asyncio.to_thread(est.refresh_masks)
+
     def _swap(self, ckpt: Checkpoint) -> None:
         if self.estimator is None:
             self.estimator = MCDropoutEstimator(ckpt.model, version=ckpt.version)

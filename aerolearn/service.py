@@ -138,6 +138,8 @@ class Daemon:
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
         self._failsafe = asyncio.Event()
+        self._last_snapshot: Snapshot | None = None
+        self._episode_t0_s = 0.0
         self._infer_q: asyncio.Queue[tuple[tuple[float, ...], asyncio.Future[Estimate]]] = (
             asyncio.Queue(maxsize=1)
         )
@@ -249,11 +251,14 @@ class Daemon:
         ctrl = self.baselines.get(spec.controller)
         if ctrl is not None:
             ctrl.reset()
+        await self.policy.refresh_masks()
         index = self.recorder.begin_episode(spec.kind, _episode_meta(spec, self.policy.version))
         self.intake = Intake(self.cfg.telemetry)
         self._arbiter = ArbiterState()
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
         self._episode_done.clear()
+        self._last_snapshot = None
+        self._episode_t0_s = self.clock.now()
         self._next_tick_s = self.clock.now()
         stats = self._episode
         self._active.set()
@@ -269,6 +274,9 @@ class Daemon:
         self.link.send(HOLD)
         async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
             stats.outcome = await self.link.end_episode()
+        if stats.outcome is None:  # a real flight stack cannot tell: estimate it ourselves
+            stats.outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
+                                             self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
         self.recorder.end_episode(stats.outcome)
         self._episode = None
         return stats
@@ -321,6 +329,7 @@ class Daemon:
         self.intake.update_vehicle(self.link.latest_vehicle())
         self.intake.update_target(self.link.latest_target())
         snap = self.intake.snapshot(now_s)
+        self._last_snapshot = snap
         x = _state_of(snap, self.cfg)
         want_policy = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
         est = await self._estimate(x) if (x is not None and self.policy.ready and want_policy) else None
@@ -473,6 +482,27 @@ class Daemon:
         if done is not None:
             return bool(done)
         return bool(snap.vehicle is not None and snap.vehicle.landed and ep.ticks > 10)
+
+
+def estimate_outcome(
+    snap: Snapshot | None, t0_s: float, pad_size_m: float, base_square_m: float
+) -> LandingOutcome | None:
+    """The landing outcome as the daemon saw it: the last pad measurement, rotated from the
+    heading frame to NED (vehicle minus pad centre). None without a pad measurement."""
+    if snap is None or snap.vehicle is None or snap.target is None:
+        return None
+    v, (px, py, _) = snap.vehicle, snap.target.pad_rel_heading_m
+    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
+    x_m, y_m = -(c * px - s * py), -(s * px + c * py)
+    vn, ve, vd = v.vel_ned_mps
+    half, base = pad_size_m / 2, base_square_m / 2
+    return LandingOutcome(
+        landed=v.landed, on_pad=v.landed and abs(x_m) <= half and abs(y_m) <= half,
+        x_m=x_m, y_m=y_m, r_m=math.hypot(x_m, y_m),
+        touchdown_speed_mps=math.sqrt(vn * vn + ve * ve + vd * vd),
+        duration_s=v.t_s - t0_s, reason="touchdown (daemon estimate)" if v.landed else "ended",
+        in_base_square=v.landed and abs(x_m) <= base and abs(y_m) <= base,
+    )
 
 
 def _first_error(group: BaseExceptionGroup) -> BaseException:

@@ -63,6 +63,8 @@ class RunConfig:
     episode_setup_timeout_s: float = 60.0
     max_episode_wall_s: float = 600.0
     torch_threads: int = 1
+    pad_size_m: float = 1.0  # for the daemon's own outcome estimate on real links
+    base_square_m: float = 0.5
 
     def __post_init__(self) -> None:
         check_range("tick_hz", self.tick_hz, 5.0, 500.0)
@@ -70,6 +72,8 @@ class RunConfig:
         check_positive("episode_setup_timeout_s", self.episode_setup_timeout_s)
         check_positive("max_episode_wall_s", self.max_episode_wall_s)
         check_range("torch_threads", self.torch_threads, 1, 64)
+        check_positive("pad_size_m", self.pad_size_m)
+        check_positive("base_square_m", self.base_square_m)
 
 
 @dataclass(frozen=True)

@@ -60,7 +60,9 @@ def _in_process(prev: Model, x: np.ndarray, y: np.ndarray, runs: int) -> list[fl
     return walls
 
 
-async def _through_trainer(prev: Model, x: np.ndarray, y: np.ndarray, runs: int) -> float:
+async def _through_trainer(
+    prev: Model, x: np.ndarray, y: np.ndarray, runs: int, nice: int
+) -> float:
     stop, idle = asyncio.Event(), []
     tick = asyncio.create_task(_ticker(stop, idle))
     await asyncio.sleep(3.0)
@@ -69,7 +71,7 @@ async def _through_trainer(prev: Model, x: np.ndarray, y: np.ndarray, runs: int)
     print(f"50 Hz ticker, no trainer (baseline): {len(idle)} ticks, lateness median "
           f"{np.median(idle):.2f} ms, p99 {np.percentile(idle, 99):.2f} ms, max {max(idle):.2f} ms")
     t0 = time.perf_counter()
-    async with BackgroundTrainer(TrainerConfig(timeout_s=60.0)) as tr:
+    async with BackgroundTrainer(TrainerConfig(timeout_s=60.0, worker_nice=nice)) as tr:
         print(f"worker spawn + warm-up: {time.perf_counter() - t0:.2f} s (once, at daemon start)")
         walls, fits, late = [], [], []
         for i in range(runs):
@@ -98,13 +100,14 @@ async def _through_trainer(prev: Model, x: np.ndarray, y: np.ndarray, runs: int)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--nice", type=int, default=0, help="TrainerConfig.worker_nice")
     args = ap.parse_args()
     torch.set_num_threads(1)
     x, y = _data(N_SAMPLES, 0)
     prev = fit(None, x, y, epochs=2, seed=0).model  # the policy flying before the refresh
-    print(f"refresh: {EPOCHS} epochs on {N_SAMPLES} samples, batch 64, "
+    print(f"refresh: {EPOCHS} epochs on {N_SAMPLES} samples, batch 64, worker nice {args.nice}, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    trainer_med = asyncio.run(_through_trainer(prev, x, y, args.runs))
+    trainer_med = asyncio.run(_through_trainer(prev, x, y, args.runs, args.nice))
     walls = _in_process(prev, x, y, max(2, args.runs // 2))
     med = float(np.median(walls))
     print(f"anchor, same fit + validate in-process: median {med:.2f} s "

@@ -110,8 +110,9 @@ class UdpMavlink(asyncio.DatagramProtocol):
         loop = asyncio.get_running_loop()
         if self.url.mode == "udpin":
             local: tuple[str, int] = self.url.addr
-        else:
-            local = (self.url.host, self.local_port or 0)
+        else:  # send from loopback to a loopback peer; from any interface to a remote one
+            any_host = "127.0.0.1" if self.url.host in LOOPBACK_HOSTS else "0.0.0.0"
+            local = (any_host, self.local_port or 0)
         try:
             transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=local)
         except OSError as exc:

@@ -150,12 +150,13 @@ class MavsdkLink:
         """Connect (``retries`` extra attempts), then wait for a healthy autopilot."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
 
-        last = "no attempt"
+        last = ""
         for attempt in range(self.cfg.retries + 1):
             if attempt:
                 await asyncio.sleep(self.cfg.retry_delay_s)
             conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
             self._mavsdk = Mavsdk(conf)
+            last = "no autopilot heartbeat"
             try:
                 async with asyncio.timeout(self.cfg.connect_timeout_s + 1.0):
                     await self._mavsdk.add_any_connection(self.cfg.url)
@@ -166,13 +167,16 @@ class MavsdkLink:
                 self._system = None
             if self._system is not None:
                 break
-            last = last if last != "no attempt" else "no autopilot heartbeat"
             self._destroy()
         else:
             raise LinkError(self.name, f"no autopilot on {self.cfg.url} after "
                             f"{self.cfg.retries + 1} attempt(s) ({last})")
         self._make_plugins()
-        await self._wait_healthy()
+        try:
+            await self._wait_healthy()
+        except LinkError:
+            self._destroy()  # the daemon does not close() a link whose connect() failed
+            raise
 
     def _make_plugins(self) -> None:
         from mavsdk.asyncio.plugins.action import ActionAsync

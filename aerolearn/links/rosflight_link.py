@@ -143,12 +143,18 @@ class RosflightLink:
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
-        await self.endpoint.open()
-        await self.mocap.open()
-        await self._wait_for(lambda: self._t_heartbeat > -math.inf and self.status is not None,
-                             self.cfg.connect_timeout_s, "no ROSflight board heartbeat/status")
-        await self._wait_for(lambda: self.mocap.latest_local_position() is not None,
-                             self.cfg.connect_timeout_s, "no mocap position")
+        """Bind both ports, then wait (bounded) for the board and the mocap feed."""
+        try:
+            await self.endpoint.open()
+            await self.mocap.open()
+            await self._wait_for(lambda: self._t_heartbeat > -math.inf and
+                                 self.status is not None, self.cfg.connect_timeout_s,
+                                 "no ROSflight board heartbeat/status")
+            await self._wait_for(lambda: self.mocap.latest_local_position() is not None,
+                                 self.cfg.connect_timeout_s, "no mocap position")
+        except LinkError:
+            await self.close()  # the daemon does not close() a link whose connect() failed
+            raise
 
     async def close(self) -> None:
         self._active = False
