@@ -17,6 +17,7 @@ from typing import Any
 from aerolearn.clock import Clock, LockstepClock, RealClock
 from aerolearn.control import BASELINES
 from aerolearn.cues import make_cue_sink
+from aerolearn.errors import ConfigError
 from aerolearn.gamepads import make_gamepad
 from aerolearn.policy_runtime import PolicyRuntime
 from aerolearn.recorder import Recorder
@@ -42,14 +43,14 @@ def _clock_for(cfg: AppConfig) -> Clock:
 def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
     if cfg.gamepad.type != "sim_pilot":
         return make_gamepad(cfg.gamepad)
-    from aerolearn.gamepads.sim_pilot import SimPilotGamepad
     from sitl.pilot import SimulatedPilot
 
     sim = getattr(link, "sim", None)
     if sim is None:
-        raise ValueError("gamepad.type = 'sim_pilot' needs a link with a simulator (link.type = 'sim')")
+        raise ConfigError("gamepad.type", "'sim_pilot' needs the in-process simulator "
+                          "(link.type = 'sim'); use 'pygame' with a real link", source=cfg.source)
     pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
-    return SimPilotGamepad(pilot, truth=sim.truth)
+    return make_gamepad(cfg.gamepad, pilot=pilot, truth=sim.truth)
 
 
 @asynccontextmanager

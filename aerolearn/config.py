@@ -10,6 +10,7 @@ the file name, so the operator sees ``configs/sitl.toml: [trainer.epochs] must b
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import tomllib
 import types
@@ -144,3 +145,10 @@ def check_increasing(key: str, values: tuple[float, ...]) -> None:
     """Raise ConfigError unless values are strictly increasing."""
     if any(b <= a for a, b in zip(values, values[1:])):
         raise ConfigError(key, f"must be strictly increasing, got {list(values)}", value=values)
+
+
+def load_backend(spec: str) -> Any:
+    """Import ``"package.module:Attr"`` and return ``Attr`` — how every registry (links,
+    gamepads, cue sinks) names its backends, so hardware packages load only when chosen."""
+    module, _, attr = spec.partition(":")
+    return getattr(importlib.import_module(module), attr)

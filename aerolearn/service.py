@@ -26,81 +26,37 @@ import math
 import signal
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import TypeVar
 
-from aerolearn.arbiter import ArbiterInputs, ArbiterState, arbitrate
+from aerolearn.arbiter import ArbiterInputs, ArbiterState, Decision, arbitrate
 from aerolearn.clock import Clock
-from aerolearn.control import ControlInput, LandingController
+from aerolearn.control import LandingController
 from aerolearn.cues import CueSink
 from aerolearn.cues.levels import CueMemory, CueThresholds, calibrate, step_cue
-from aerolearn.envelope import EnvelopeCounters, apply_envelope
-from aerolearn.features import state_vector
+from aerolearn.envelope import apply_envelope
+from aerolearn.episode import (
+    EpisodeSpec,
+    EpisodeStats,
+    TickCounters,
+    control_input,
+    episode_meta,
+    estimate_outcome,
+    make_sample,
+    state_of,
+)
 from aerolearn.gamepads import Gamepad
 from aerolearn.links.base import Link
 from aerolearn.policy_runtime import PolicyRuntime
-from aerolearn.recorder import EpisodeMeta, Recorder
+from aerolearn.recorder import Recorder
 from aerolearn.settings import AppConfig
 from aerolearn.telemetry import Intake, Snapshot
-from aerolearn.types import (
-    HOLD,
-    CueState,
-    EpisodeKind,
-    LandingOutcome,
-    Sample,
-    Source,
-    StartPose,
-    VelocityCommand,
-)
+from aerolearn.types import HOLD, CueState, EpisodeKind, Sample, Source, VelocityCommand
 from aerolearn.uncertainty import Estimate
+
+__all__ = ["Daemon", "EpisodeSpec", "EpisodeStats", "estimate_outcome"]
 
 log = logging.getLogger("aerolearn.service")
 T = TypeVar("T")
-
-
-@dataclass
-class TickCounters:
-    """What the tick path counted (shown in the summary, logged on shutdown)."""
-
-    ticks: int = 0
-    inference_misses: int = 0
-    missed_ticks: int = 0
-    envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One episode the session wants flown."""
-
-    kind: EpisodeKind
-    start: StartPose
-    seed: int
-    phase: str
-    pad: Any = None  # sitl PadConfig for SITL links, ignored elsewhere
-    pilot_mode: str = "off"  # demonstrate | supervise | off (simulated pilot only)
-    controller: str = "policy"  # policy | pid | lqr | mrac | human
-
-
-@dataclass
-class EpisodeStats:
-    """Per-episode figures gathered on the tick path (cheap running sums only)."""
-
-    spec: EpisodeSpec
-    index: int
-    ticks: int = 0
-    human_ticks: int = 0
-    uncertainty_sum: float = 0.0
-    uncertainty_n: int = 0
-    interventions: int = 0
-    intervention_s: float = 0.0
-    buzzer_ticks: int = 0
-    policy_version: int = -1
-    outcome: LandingOutcome | None = None
-    _human_prev: bool = False
-
-    @property
-    def mean_uncertainty(self) -> float:
-        return self.uncertainty_sum / self.uncertainty_n if self.uncertainty_n else math.nan
 
 
 class Daemon:
@@ -138,6 +94,7 @@ class Daemon:
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
         self._failsafe = asyncio.Event()
+        self._nan_state = (math.nan,) * cfg.features.n_inputs
         self._last_snapshot: Snapshot | None = None
         self._episode_t0_s = 0.0
         self._infer_q: asyncio.Queue[tuple[tuple[float, ...], asyncio.Future[Estimate]]] = (
@@ -252,7 +209,7 @@ class Daemon:
         if ctrl is not None:
             ctrl.reset()
         await self.policy.refresh_masks()
-        index = self.recorder.begin_episode(spec.kind, _episode_meta(spec, self.policy.version))
+        index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
         self.intake = Intake(self.cfg.telemetry)
         self._arbiter = ArbiterState()
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
@@ -330,9 +287,12 @@ class Daemon:
         self.intake.update_target(self.link.latest_target())
         snap = self.intake.snapshot(now_s)
         self._last_snapshot = snap
-        x = _state_of(snap, self.cfg)
-        want_policy = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
-        est = await self._estimate(x) if (x is not None and self.policy.ready and want_policy) else None
+        x = state_of(snap, self.cfg.features)
+        # The policy's view is recorded on demonstrations too (once a policy exists).
+        wanted = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
+        est = None
+        if x is not None and wanted and self.policy.ready:
+            est = await self._estimate(x)
         if ep is not self._episode or self._episode_done.is_set():
             return  # the episode ended while inference ran: this tick belongs to nobody
         auto_cmd = self._autonomous_command(ep.spec, snap, est)
@@ -370,7 +330,7 @@ class Daemon:
         if ctrl is not None:
             if snap.vehicle is None or snap.target is None:
                 return None
-            return ctrl.act(_control_input(snap), self.dt_s)
+            return ctrl.act(control_input(snap), self.dt_s)
         if est is None:
             return None
         return VelocityCommand.from_seq(est.mean)
@@ -437,72 +397,21 @@ class Daemon:
             self._cue_changed.clear()
             self.cues.show(self.cue)
 
-    def _sample(self, now_s, ep, x, cmd, decision, est) -> Sample:  # type: ignore[no-untyped-def]
+    def _sample(self, now_s: float, ep: EpisodeStats, x: tuple[float, ...] | None,
+                cmd: VelocityCommand, decision: Decision, est: Estimate | None) -> Sample:
         truth = getattr(self.link, "truth_positions", None)
-        veh_m, pad_m = truth() if truth is not None else ((math.nan,) * 3, (math.nan,) * 3)
-        state = x if x is not None else (math.nan,) * self.cfg.features.n_inputs
-        nan4 = (math.nan,) * 4
-        return Sample(
-            t_s=now_s,
-            episode_index=ep.index,
-            frame_index=ep.ticks,
-            kind=ep.spec.kind,
-            source=decision.source,
-            state=state,
-            action=cmd.as_tuple(),
-            human_action=decision.human_action.as_tuple() if decision.human_action else nan4,
-            policy_mean=tuple(est.mean) if est is not None else nan4,
-            policy_std=tuple(est.std) if est is not None else nan4,
-            uncertainty=est.uncertainty if est is not None else math.nan,
-            cue_leds=self.cue.leds,
-            cue_buzzer=self.cue.buzzer,
-            policy_version=self.policy.version,
-            truth_vehicle_pos_ned_m=veh_m,
-            truth_pad_pos_ned_m=pad_m,
-        )
+        return make_sample(now_s, ep, x if x is not None else self._nan_state, cmd, decision,
+                           est, self.cue, self.policy.version, truth() if truth else None)
 
     def _account(self, ep: EpisodeStats, source: Source, est: Estimate | None) -> None:
         self.counters.ticks += 1
-        ep.ticks += 1
-        human = source == Source.HUMAN
-        if human:
-            ep.human_ticks += 1
-            ep.intervention_s += self.dt_s if ep.spec.kind != EpisodeKind.DEMONSTRATION else 0
-            if not ep._human_prev and ep.spec.kind != EpisodeKind.DEMONSTRATION:
-                ep.interventions += 1
-        ep._human_prev = human
-        if est is not None and source != Source.HUMAN:
-            ep.uncertainty_sum += est.uncertainty
-            ep.uncertainty_n += 1
-        if self.cue.buzzer:
-            ep.buzzer_ticks += 1
+        ep.account(source, est, self.dt_s, self.cue.buzzer)
 
     def _finished(self, snap: Snapshot, now_s: float, ep: EpisodeStats) -> bool:
         done = getattr(self.link, "episode_done", None)
         if done is not None:
             return bool(done)
         return bool(snap.vehicle is not None and snap.vehicle.landed and ep.ticks > 10)
-
-
-def estimate_outcome(
-    snap: Snapshot | None, t0_s: float, pad_size_m: float, base_square_m: float
-) -> LandingOutcome | None:
-    """The landing outcome as the daemon saw it: the last pad measurement, rotated from the
-    heading frame to NED (vehicle minus pad centre). None without a pad measurement."""
-    if snap is None or snap.vehicle is None or snap.target is None:
-        return None
-    v, (px, py, _) = snap.vehicle, snap.target.pad_rel_heading_m
-    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
-    x_m, y_m = -(c * px - s * py), -(s * px + c * py)
-    vn, ve, vd = v.vel_ned_mps
-    half, base = pad_size_m / 2, base_square_m / 2
-    return LandingOutcome(
-        landed=v.landed, on_pad=v.landed and abs(x_m) <= half and abs(y_m) <= half,
-        x_m=x_m, y_m=y_m, r_m=math.hypot(x_m, y_m),
-        touchdown_speed_mps=math.sqrt(vn * vn + ve * ve + vd * vd),
-        duration_s=v.t_s - t0_s, reason="touchdown (daemon estimate)" if v.landed else "ended",
-        in_base_square=v.landed and abs(x_m) <= base and abs(y_m) <= base,
-    )
 
 
 def _first_error(group: BaseExceptionGroup) -> BaseException:
@@ -513,37 +422,3 @@ def _first_error(group: BaseExceptionGroup) -> BaseException:
         if not isinstance(exc, asyncio.CancelledError):
             return exc
     return group
-
-
-def _state_of(snap: Snapshot, cfg: AppConfig) -> tuple[float, ...] | None:
-    if snap.vehicle is None or snap.target is None or not snap.target.valid:
-        return None
-    return state_vector(
-        snap.target.pad_rel_heading_m, snap.vehicle.yaw_rad, snap.altitude_est_m, cfg.features
-    )
-
-
-def _control_input(snap: Snapshot) -> ControlInput:
-    assert snap.vehicle is not None and snap.target is not None
-    v = snap.vehicle
-    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
-    vn, ve, vd = v.vel_ned_mps
-    return ControlInput(
-        pad_rel_heading_m=snap.target.pad_rel_heading_m,
-        yaw_rad=v.yaw_rad,
-        altitude_m=snap.altitude_est_m,
-        vel_heading_mps=(c * vn + s * ve, -s * vn + c * ve, vd),
-    )
-
-
-def _episode_meta(spec: EpisodeSpec, version: int) -> EpisodeMeta:
-    pad = spec.pad
-    if pad is None:
-        pad_summary = "unknown"
-    elif getattr(pad, "motion", "static") == "static":
-        pad_summary = "static"
-    else:
-        pad_summary = f"{pad.motion} {pad.speed_mps:.2f} m/s"
-    note = f"phase={spec.phase} controller={spec.controller} seed={spec.seed}"
-    return EpisodeMeta(start_pose=spec.start, pad_summary=pad_summary, policy_version=version,
-                       note=note)

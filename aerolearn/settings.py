@@ -8,7 +8,6 @@ through :data:`LINKS` by its ``type``. A missing table takes its defaults.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from aerolearn.config import (
     check_positive,
     check_range,
     from_mapping,
+    load_backend,
     load_toml,
 )
 from aerolearn.cues import CueConfig
@@ -44,12 +44,6 @@ LINKS: dict[str, tuple[str, str]] = {
 """Link backends by ``[link] type``: (config class, link class), imported only when chosen."""
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def import_string(spec: str) -> Any:
-    """``"package.module:Attr"`` → the attribute (imports the module now)."""
-    module, _, attr = spec.partition(":")
-    return getattr(importlib.import_module(module), attr)
 
 
 @dataclass(frozen=True)
@@ -152,7 +146,7 @@ class AppConfig:
 
     def link_classes(self) -> tuple[Any, Any]:
         cfg_cls, link_cls = LINKS[self.link_type]
-        return import_string(cfg_cls), import_string(link_cls)
+        return load_backend(cfg_cls), load_backend(link_cls)
 
 
 _PLAIN = {f.name for f in fields(AppConfig)} - {"link_type", "link", "source"}
@@ -177,7 +171,7 @@ def settings_from_mapping(data: dict[str, Any], source: str = "") -> AppConfig:
             "link.type", f"got {link_type!r}; allowed: {', '.join(map(repr, LINKS))}",
             source=source,
         )
-    cfg_cls = import_string(LINKS[link_type][0])
+    cfg_cls = load_backend(LINKS[link_type][0])
     kwargs["link_type"] = link_type
     kwargs["link"] = from_mapping(cfg_cls, link_table, prefix="link", source=source)
     app = AppConfig(**kwargs)

@@ -12,11 +12,10 @@ only shows a :class:`~aerolearn.types.CueState`.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from aerolearn.config import check_choice, check_positive, check_range
+from aerolearn.config import check_choice, check_positive, check_range, load_backend
 from aerolearn.errors import ConfigError
 from aerolearn.types import CueState
 
@@ -72,11 +71,6 @@ class CueConfig:
         check_positive("terminal_line_period_s", self.terminal_line_period_s)
         check_range("terminal_bar_width", self.terminal_bar_width, 1, 200)
 
-
-def load_backend(spec: str) -> Any:
-    """Import ``"package.module:Attr"`` and return ``Attr``."""
-    module, _, attr = spec.partition(":")
-    return getattr(importlib.import_module(module), attr)
 
 
 def make_cue_sink(cfg: CueConfig, **deps: Any) -> CueSink:

@@ -14,11 +14,10 @@ maximum rates are applied by :func:`aerolearn.gamepads.mapping.sticks_to_command
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from aerolearn.config import check_choice, check_range
+from aerolearn.config import check_choice, check_range, load_backend
 from aerolearn.gamepads.mapping import StickShape
 from aerolearn.types import GamepadState
 
@@ -67,11 +66,6 @@ class GamepadConfig:
         check_choice("type", self.type, GAMEPADS)
         check_range("device_index", self.device_index, 0, 64)
 
-
-def load_backend(spec: str) -> Any:
-    """Import ``"package.module:Attr"`` and return ``Attr``."""
-    module, _, attr = spec.partition(":")
-    return getattr(importlib.import_module(module), attr)
 
 
 def make_gamepad(cfg: GamepadConfig, **deps: Any) -> Gamepad:

@@ -26,6 +26,8 @@ class SimPilotGamepad:
 
     def __init__(
         self,
+        cfg: object = None,
+        *,
         pilot: SimulatedPilot,
         truth: Callable[[], TruthState],
         cue: Callable[[], CueState] = CueState,
