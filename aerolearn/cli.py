@@ -99,7 +99,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return cmd_calibrate(args.dataset, args.policies, args.config)
     if args.cmd == "dataset":
-        from aerolearn.dataset import dataset_info
+        from aerolearn.dataset_info import dataset_info
 
         print(dataset_info(Path(args.dataset)))
         return 0

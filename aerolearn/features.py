@@ -7,9 +7,17 @@ commands in physical units, in the fixed order :data:`OUTPUT_NAMES`
 
 Yaw encoding: the paper feeds the raw Euler yaw. Raw yaw jumps by 2π where it wraps
 (±π), so two nearly identical headings give inputs 2π apart and the network must learn
-a discontinuous function there. ``"sincos"`` (the default) feeds (sin ψ, cos ψ) instead,
+a discontinuous function there. ``"sincos"`` feeds (sin ψ, cos ψ) instead,
 which is continuous everywhere. ``"raw"`` keeps the paper's input, wrapped to (-π, π]:
-use it to reproduce the paper, knowing it is discontinuous across ψ = ±π.
+use it to reproduce the paper, knowing it is discontinuous across ψ = ±π. ``"none"`` (the
+default) drops yaw: the pad position is already in the heading frame, so a landing on a static pad
+does not depend on the global heading, and with only ~10 demonstrations from random
+headings the yaw input acts as a demonstration identifier the network latches onto
+(measured: sweeping yaw at a fixed position moved the learned descent rate by up to
+0.17 m/s; over 2 seeds of the paper protocol the demo-only rollouts landed 31 cm from the
+centre with sin/cos yaw and 19 cm without, R.A.I. 23 vs 11 cm, and the adapted policy
+landed on the moving pad 9/12 vs 10/12). A pad towed in a fixed world direction does make
+yaw informative; choose per task.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ from typing import Literal
 
 from aerolearn.config import check_choice
 
-YawEncoding = Literal["sincos", "raw"]
+YawEncoding = Literal["sincos", "raw", "none"]
 
 OUTPUT_NAMES: tuple[str, str, str, str] = ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
 """Policy output axes, in order; same order as VelocityCommand.as_tuple()."""
@@ -33,15 +41,15 @@ N_OUTPUTS = len(OUTPUT_NAMES)
 class FeatureSpec:
     """Which inputs the policy sees and how they are encoded."""
 
-    yaw_encoding: YawEncoding = "sincos"
+    yaw_encoding: YawEncoding = "none"
 
     def __post_init__(self) -> None:
-        check_choice("yaw_encoding", self.yaw_encoding, ("sincos", "raw"))
+        check_choice("yaw_encoding", self.yaw_encoding, ("sincos", "raw", "none"))
 
     @property
     def input_names(self) -> tuple[str, ...]:
         """Names of the state-vector entries, in order (units in the names)."""
-        yaw = ("yaw_sin", "yaw_cos") if self.yaw_encoding == "sincos" else ("yaw_rad",)
+        yaw = {"sincos": ("yaw_sin", "yaw_cos"), "raw": ("yaw_rad",), "none": ()}[self.yaw_encoding]
         return ("pad_x_forward_m", "pad_y_right_m", *yaw, "altitude_m")
 
     @property
@@ -78,6 +86,8 @@ def state_vector(
 
 
 def _yaw_features(yaw_rad: float, encoding: YawEncoding) -> tuple[float, ...]:
+    if encoding == "none":
+        return ()
     if encoding == "sincos":
         if not math.isfinite(yaw_rad):
             return (math.nan, math.nan)

@@ -94,8 +94,18 @@ class Normaliser:
             raise ValueError("normaliser std must be > 0")
 
     @staticmethod
-    def fit(x: NDArray[Any], y: NDArray[Any], min_std: float = MIN_STD) -> Normaliser:
-        """Statistics of a dataset; a (near-)constant column gets std 1 (zero-std guard)."""
+    def fit(
+        x: NDArray[Any],
+        y: NDArray[Any],
+        min_std: float = MIN_STD,
+        out_std_floor: Sequence[float] | None = None,
+    ) -> Normaliser:
+        """Statistics of a dataset; a (near-)constant column gets std 1 (zero-std guard).
+
+        ``out_std_floor`` (physical units, one per output) bounds each output scale from
+        below: an axis the pilot barely used (yaw rate: 99 % exact zeros, std ~0.002 rad/s)
+        would otherwise turn stick tremor into 20-σ targets that dominate the loss and make
+        the validation gate noise."""
         x64, y64 = np.asarray(x, np.float64), np.asarray(y, np.float64)
         if x64.ndim != 2 or y64.ndim != 2 or len(x64) != len(y64) or len(x64) == 0:
             raise ValueError(f"need X (N, n_in) and Y (N, n_out), got {x64.shape}, {y64.shape}")
@@ -107,7 +117,7 @@ class Normaliser:
             _as_f64_tuple(x64.mean(0)),
             _as_f64_tuple(guarded(x64.std(0))),
             _as_f64_tuple(y64.mean(0)),
-            _as_f64_tuple(guarded(y64.std(0))),
+            _as_f64_tuple(_floored(guarded(y64.std(0)), out_std_floor)),
         )
 
     @staticmethod
@@ -131,6 +141,15 @@ class Normaliser:
     def from_json(data: Mapping[str, Any]) -> Normaliser:
         keys = ("in_mean", "in_std", "out_mean", "out_std")
         return Normaliser(*(tuple(float(v) for v in data[k]) for k in keys))
+
+
+def _floored(std: NDArray[np.float64], floor: Sequence[float] | None) -> NDArray[np.float64]:
+    if floor is None:
+        return std
+    f = np.asarray(floor, np.float64)
+    if f.shape != std.shape:
+        raise ValueError(f"out_std_floor has {f.size} entries for {std.size} outputs")
+    return np.maximum(std, f)
 
 
 def _frozen_f32(a: NDArray[Any]) -> FloatArray:

@@ -38,13 +38,8 @@ from aerolearn.dataset import (
     read_episodes_jsonl,
 )
 from aerolearn.errors import JournalError
-from aerolearn.journal import (
-    DiskIO,
-    JournalConfig,
-    JournalStatus,
-    JournalWriter,
-    read_journal,
-)
+from aerolearn.journal import DiskIO, JournalConfig, JournalStatus, JournalWriter
+from aerolearn.journal_format import read_journal
 from aerolearn.types import EpisodeKind, LandingOutcome, Sample
 
 log = logging.getLogger(__name__)

@@ -212,6 +212,7 @@ class Daemon:
         index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
         self.intake = Intake(self.cfg.telemetry)
         self._arbiter = ArbiterState()
+        self._reset_cue()  # a buzzer held over from the last flight must not cue this one
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
         self._episode_done.clear()
         self._last_snapshot = None
@@ -390,6 +391,11 @@ class Daemon:
         if cue != self.cue:
             self.cue = cue
             self._cue_changed.set()
+
+    def _reset_cue(self) -> None:
+        self._cue_memory = CueMemory(shown=CueState(n_leds=self.thresholds.n_leds))
+        self.cue = self._cue_memory.shown
+        self._cue_changed.set()
 
     async def _cue_loop(self) -> None:
         while True:

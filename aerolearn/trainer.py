@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from aerolearn.checkpoint import Checkpoint, DataSummary, TrainMetrics
 from aerolearn.config import check_positive, check_range
-from aerolearn.errors import TrainerError
+from aerolearn.errors import ConfigError, TrainerError
 from aerolearn.features import FeatureSpec
 from aerolearn.policy import Model, PolicyConfig
 from aerolearn.training import FitResult, Verdict, fit, validate
@@ -64,6 +64,9 @@ class TrainerConfig:
     val_fraction: float = 0.1
     tolerance: float = 0.1  # accept if val loss ≤ previous × (1 + tolerance)
     refit_normaliser: bool = False
+    # Lower bound on each output's normalisation scale (physical units: m/s, m/s, m/s,
+    # rad/s), 10 % of the default gamepad full scale. See Normaliser.fit.
+    out_std_floor: tuple[float, ...] = (0.1, 0.1, 0.05, 0.08)
     timeout_s: float = 120.0  # one train() round trip
     start_timeout_s: float = 120.0  # worker spawn + warm-up
     worker_nice: int = 0  # added niceness of the worker (0 = same priority)
@@ -71,6 +74,11 @@ class TrainerConfig:
 
     def __post_init__(self) -> None:
         check_range("initial_epochs", self.initial_epochs, 1, 100_000)
+        if len(self.out_std_floor) != 4:
+            raise ConfigError("out_std_floor", f"needs 4 entries (forward, right, down, yaw "
+                              f"rate), got {len(self.out_std_floor)}", value=self.out_std_floor)
+        for i, v in enumerate(self.out_std_floor):
+            check_positive(f"out_std_floor[{i}]", v)
         check_range("finetune_epochs", self.finetune_epochs, 1, 100_000)
         check_range("batch_size", self.batch_size, 1, 1_000_000)
         check_positive("lr", self.lr)
@@ -119,7 +127,7 @@ def _run_job(job: _Job) -> _Reply:
             job.init, job.x, job.y, config=job.policy, epochs=job.epochs,
             batch_size=job.cfg.batch_size, lr=job.cfg.lr, seed=job.seed,
             val_fraction=job.cfg.val_fraction, weight_decay=job.cfg.weight_decay,
-            refit_normaliser=job.cfg.refit_normaliser,
+            refit_normaliser=job.cfg.refit_normaliser, out_std_floor=job.cfg.out_std_floor,
         )
         if not res.finite:
             return _Reply(res, None, "")

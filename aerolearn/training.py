@@ -31,6 +31,7 @@ Interpretation choices (DESIGN.md §2):
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -173,6 +174,7 @@ def fit(
     val_fraction: float = 0.1,
     weight_decay: float = 0.0,
     refit_normaliser: bool = False,
+    out_std_floor: Sequence[float] | None = None,
 ) -> FitResult:
     """Train from ``init`` (or fresh weights) on states X (N, n_in) → actions Y (N, 4)."""
     t0 = time.perf_counter()
@@ -189,7 +191,8 @@ def fit(
     bad_rows = int((~np.isfinite(x).all(1) | ~np.isfinite(y).all(1)).sum())
     if bad_rows:
         return failed(f"training data has {bad_rows} row(s) with NaN or inf")
-    start = _starting_model(init, config, x[train_idx], y[train_idx], refit_normaliser, seed)
+    start = _starting_model(init, config, x[train_idx], y[train_idx], refit_normaliser, seed,
+                            out_std_floor)
     norm = start.normaliser
     torch.manual_seed(seed)
     net = PolicyNet.from_weights(config, start.weights)
@@ -212,12 +215,12 @@ def fit(
 
 def _starting_model(
     init: Model | None, config: PolicyConfig, x: NDArray[np.float64], y: NDArray[np.float64],
-    refit: bool, seed: int,
+    refit: bool, seed: int, out_std_floor: Sequence[float] | None = None,
 ) -> Model:
     if init is None:
         weights = init_weights(config, x.shape[1], y.shape[1], seed)
-        return Model(config, weights, Normaliser.fit(x, y))
-    return renormalise(init, Normaliser.fit(x, y)) if refit else init
+        return Model(config, weights, Normaliser.fit(x, y, out_std_floor=out_std_floor))
+    return renormalise(init, Normaliser.fit(x, y, out_std_floor=out_std_floor)) if refit else init
 
 
 def standardised_mse(

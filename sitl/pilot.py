@@ -13,11 +13,8 @@ below ``final_height_m`` hover and *correct* if off-centre, then put it down. Th
 perceived velocity is fed forward and the relative position is led by ``lead_s``, so a
 moving pad is tracked without lag.
 
-As a supervisor (``mode="supervise"``) it holds the trigger only while intervening: it
-decides to take over when the buzzer sounds, when ≥ ``takeover_leds`` LEDs stay lit for
-``takeover_leds_hold_s``, on an alert, or when the vehicle heads off (distance to the pad
-growing, too far, or low off the pad); the takeover happens ``reaction_delay_s`` later. It
-releases once the error has been small for ``release_hold_s``.
+As a supervisor (``mode="supervise"``) it holds the trigger only while intervening; when
+to take over and when to release is decided in :mod:`sitl.supervisor`.
 """
 
 from __future__ import annotations
@@ -25,7 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
@@ -35,10 +32,16 @@ from aerolearn.errors import ConfigError
 from aerolearn.gamepads.mapping import StickShape, command_to_sticks
 from aerolearn.types import CueState, GamepadState, VelocityCommand
 from sitl.state import TruthState
+from sitl.supervisor import INF, SupervisorState, supervise, takeover_reason
+
+__all__ = [  # public API, with the supervisor names re-exported from sitl.supervisor
+    "INF", "Mode", "Phase", "PilotConfig", "PilotView", "SimulatedPilot", "SupervisorState",
+    "horizontal_command", "landing_command", "next_phase", "perceive", "supervise",
+    "takeover_reason", "to_heading", "vertical_command", "wrap_pi", "yaw_command",
+]
 
 Mode = Literal["demonstrate", "supervise"]
 Phase = Literal["approach", "descend", "correct"]
-INF = math.inf
 
 
 _POSITIVE = frozenset((
@@ -96,8 +99,10 @@ class PilotConfig:
     heads_off_min_distance_m: float = 0.5
     heads_off_hold_s: float = 0.7
     too_far_m: float = 4.5
-    too_low_altitude_m: float = 0.4
-    too_low_radius_m: float = 0.4
+    # "descending off the pad": the pilot's own landings never go below the 1.0 m cruise
+    # height outside 0.5 m of the pad, so a vehicle at 0.8 m further out is visibly wrong.
+    too_low_altitude_m: float = 0.8
+    too_low_radius_m: float = 0.5
     release_radius_m: float = 0.15
     release_speed_mps: float = 0.15
     release_hold_s: float = 1.0
@@ -234,71 +239,6 @@ def landing_command(view: PilotView, phase: Phase, yaw_ref_rad: float,
     cmd = VelocityCommand(fwd, right, vertical_command(phase, view, cfg),
                           yaw_command(view.yaw_rad, yaw_ref_rad, cfg))
     return cmd, phase
-
-
-
-# ---- supervision (pure) -------------------------------------------------------------------
-
-@dataclass(frozen=True, slots=True)
-class SupervisorState:
-    """The supervisor's memory; times in seconds, ``INF`` meaning "not (yet)"."""
-
-    intervening: bool = False
-    started_s: float = -INF  # start of the current intervention
-    released_s: float = -INF  # end of the last intervention
-    pending_s: float = INF  # when an already decided takeover happens
-    reason: str = ""  # why the current / pending takeover
-    leds_since_s: float = INF  # since when >= takeover_leds LEDs are lit
-    off_since_s: float = INF  # since when the distance to the pad keeps growing
-    small_since_s: float = INF  # since when the error is small (while intervening)
-
-
-def _since(cond: bool, since_s: float, t_s: float) -> float:
-    return min(since_s, t_s) if cond else INF
-
-
-def takeover_reason(t_s: float, cue: CueState, view: PilotView, st: SupervisorState,
-                    cfg: PilotConfig) -> str:
-    """Why the pilot decides to take over now, or "" if it does not."""
-    if cfg.takeover_on_buzzer and cue.buzzer:
-        return "buzzer"
-    if cfg.takeover_on_alert and cue.alert:
-        return "alert"
-    if t_s - st.leds_since_s >= cfg.takeover_leds_hold_s:
-        return "leds"
-    if t_s - st.off_since_s >= cfg.heads_off_hold_s:
-        return "heads_off"
-    if view.distance_m > cfg.too_far_m:
-        return "too_far"
-    if view.altitude_m < cfg.too_low_altitude_m and view.distance_m > cfg.too_low_radius_m:
-        return "too_low"
-    return ""
-
-
-def supervise(st: SupervisorState, t_s: float, cue: CueState, view: PilotView,
-              cfg: PilotConfig) -> SupervisorState:
-    """One supervision step: decide, take over after the reaction delay, release."""
-    lit = cfg.takeover_leds > 0 and cue.leds >= cfg.takeover_leds
-    off = view.closing_mps > cfg.heads_off_growth_mps \
-        and view.distance_m > cfg.heads_off_min_distance_m
-    st = replace(st, leds_since_s=_since(lit, st.leds_since_s, t_s),
-                 off_since_s=_since(off, st.off_since_s, t_s))
-    if st.intervening:
-        rel_speed = math.hypot(view.rel_vel_fwd_mps, view.rel_vel_right_mps)
-        small = view.distance_m < cfg.release_radius_m and rel_speed < cfg.release_speed_mps
-        st = replace(st, small_since_s=_since(small, st.small_since_s, t_s))
-        if (t_s - st.small_since_s >= cfg.release_hold_s
-                and t_s - st.started_s >= cfg.min_intervention_s):
-            return replace(st, intervening=False, released_s=t_s, small_since_s=INF,
-                           leds_since_s=INF, off_since_s=INF)
-        return st
-    if st.pending_s <= t_s:
-        return replace(st, intervening=True, started_s=t_s, pending_s=INF, small_since_s=INF)
-    if st.pending_s == INF and t_s - st.released_s >= cfg.retake_cooldown_s:
-        reason = takeover_reason(t_s, cue, view, st, cfg)
-        if reason:
-            return replace(st, pending_s=t_s + cfg.reaction_delay_s, reason=reason)
-    return st
 
 
 # ---- the pilot (thin stateful shell) ------------------------------------------------------

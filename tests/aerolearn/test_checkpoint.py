@@ -23,7 +23,7 @@ from aerolearn.policy import Model, Normaliser, PolicyConfig, PolicyWeights, ini
 from aerolearn.types import EpisodeKind, Sample, Source
 
 CFG = PolicyConfig()
-SPEC = FeatureSpec()
+SPEC = FeatureSpec("sincos")
 
 
 def _ckpt(seed: int = 0, version: int = 0) -> Checkpoint:

@@ -73,7 +73,7 @@ def test_kill9_mid_episode_loses_at_most_one_second(tmp_path: Path) -> None:
             proc.stdout.close()
 
     assert hashlib.sha256(first.read_bytes()).hexdigest() == digest
-    with Recorder.open(run / "dataset", 5) as rec:
+    with Recorder.open(run / "dataset", 3) as rec:
         spans = {e.episode_index: e for e in rec.buffer.episodes()}
         assert set(spans) == {0, 1}
         assert spans[0].length > 100  # a whole landing at 50 Hz
@@ -102,5 +102,5 @@ def test_sigterm_saves_the_open_episode_and_exits(tmp_path: Path) -> None:
     second = run / "dataset" / "data" / "episode_000001.parquet"
     assert second.exists(), "the interrupted episode was not written on shutdown"
     assert not list((run / "dataset" / "journal").glob("*.journal"))
-    with Recorder.open(run / "dataset", 5) as rec:
+    with Recorder.open(run / "dataset", 3) as rec:
         assert {e.episode_index for e in rec.buffer.episodes()} == {0, 1}

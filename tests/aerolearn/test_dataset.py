@@ -20,13 +20,13 @@ from aerolearn.dataset import (
     EpisodeMeta,
     EpisodeRecord,
     build_record,
-    dataset_info,
     episode_path,
     load_dataset,
     read_episode,
     read_episode_record,
     read_episodes_jsonl,
 )
+from aerolearn.dataset_info import dataset_info
 from aerolearn.journal import DiskIO
 from aerolearn.types import EpisodeKind, LandingOutcome, Sample, Source, StartPose
 

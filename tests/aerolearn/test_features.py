@@ -10,8 +10,8 @@ from aerolearn.features import OUTPUT_NAMES, FeatureSpec, state_vector, wrap_ang
 from aerolearn.types import VelocityCommand
 
 
-def test_default_is_sincos_with_five_named_inputs() -> None:
-    spec = FeatureSpec()
+def test_sincos_has_five_named_inputs() -> None:
+    spec = FeatureSpec("sincos")
     assert spec.yaw_encoding == "sincos"
     pad = ("pad_x_forward_m", "pad_y_right_m")
     assert spec.input_names == (*pad, "yaw_sin", "yaw_cos", "altitude_m")
@@ -20,15 +20,15 @@ def test_default_is_sincos_with_five_named_inputs() -> None:
 
 
 def test_state_vector_values_in_spec_order() -> None:
-    x = state_vector((1.5, -0.5, 0.2), math.pi / 2, 3.0)
+    x = state_vector((1.5, -0.5, 0.2), math.pi / 2, 3.0, FeatureSpec("sincos"))
     assert x == pytest.approx((1.5, -0.5, 1.0, 0.0, 3.0), abs=1e-12)
     assert state_vector((1.5, -0.5), 0.3, 3.0, FeatureSpec("raw")) == (1.5, -0.5, 0.3, 3.0)
 
 
 def test_sincos_is_continuous_across_pi_raw_is_not() -> None:
     eps = 1e-4
-    a = state_vector((0, 0), math.pi - eps, 1.0)
-    b = state_vector((0, 0), -math.pi + eps, 1.0)
+    a = state_vector((0, 0), math.pi - eps, 1.0, FeatureSpec("sincos"))
+    b = state_vector((0, 0), -math.pi + eps, 1.0, FeatureSpec("sincos"))
     assert max(abs(p - q) for p, q in zip(a, b, strict=True)) < 3 * eps
     ra = state_vector((0, 0), math.pi - eps, 1.0, FeatureSpec("raw"))
     rb = state_vector((0, 0), -math.pi + eps, 1.0, FeatureSpec("raw"))
@@ -47,7 +47,7 @@ def test_wrap_angle_into_half_open_interval(angle: float, wrapped: float) -> Non
 
 
 def test_non_finite_yaw_passes_through_as_nan() -> None:
-    for spec in (FeatureSpec(), FeatureSpec("raw")):
+    for spec in (FeatureSpec("sincos"), FeatureSpec("raw"), FeatureSpec()):
         x = state_vector((1.0, 2.0), math.inf, 1.0, spec)
         assert all(math.isnan(v) for v in x[2:-1])
         assert x[0] == 1.0 and x[-1] == 1.0
@@ -69,3 +69,13 @@ def test_output_axes_match_velocity_command() -> None:
     cmd = VelocityCommand(1.0, 2.0, 3.0, 4.0)
     assert OUTPUT_NAMES == ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
     assert tuple(getattr(cmd, n) for n in OUTPUT_NAMES) == cmd.as_tuple()
+
+
+def test_yaw_encoding_none_drops_yaw() -> None:
+    from aerolearn.features import FeatureSpec, state_vector
+
+    spec = FeatureSpec(yaw_encoding="none")
+    assert spec.input_names == ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    a = state_vector((0.5, -0.2, 1.0), 0.3, 1.2, spec)
+    b = state_vector((0.5, -0.2, 1.0), -2.9, 1.2, spec)
+    assert a == b == (0.5, -0.2, 1.2)

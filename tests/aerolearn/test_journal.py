@@ -16,14 +16,11 @@ import pytest
 
 from aerolearn.buffer import SampleColumns
 from aerolearn.errors import ConfigError, JournalError
-from aerolearn.journal import (
-    DiskIO,
-    JournalConfig,
-    JournalWriter,
+from aerolearn.journal import DiskIO, JournalConfig, JournalWriter, fsync_due
+from aerolearn.journal_format import (
     RecordCodec,
     encode_end,
     encode_header,
-    fsync_due,
     journal_path,
     read_journal,
     recover_journal,

@@ -14,7 +14,7 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.container import ErrorbarContainer
 
-from aerolearn import plots
+from aerolearn import plot_data, plots
 from aerolearn.buffer import SampleColumns
 from aerolearn.dataset import DatasetWriter, EpisodeMeta, build_record, episode_path
 from aerolearn.errors import AerolearnError
@@ -132,7 +132,7 @@ def test_finished_seeds_skips_unfinished_and_aside_folders(experiment: Path) -> 
     aside = experiment / "seed_000.interrupted-1"
     aside.mkdir()
     (aside / "done.json").write_text("{}")
-    assert [r.seed for r in plots.finished_seeds(experiment)] == [0, 1]
+    assert [r.seed for r in plot_data.finished_seeds(experiment)] == [0, 1]
 
 
 def _expected_policy_range(seed: int, episodes: list[int]) -> tuple[float, float]:
@@ -147,12 +147,12 @@ def _expected_policy_range(seed: int, episodes: list[int]) -> tuple[float, float
 
 
 def test_trajectory_colour_scale_is_the_range_of_the_plotted_policy_ticks(experiment: Path) -> None:
-    run = plots.finished_seeds(experiment)[0]
-    panels = [(c, plots.load_tracks(run, c, "static"))
+    run = plot_data.finished_seeds(experiment)[0]
+    panels = [(c, plot_data.load_tracks(run, c, "static"))
               for c in ("Rollout", "Interventions", "R.A.I.")]
     assert [len(ts) for _, ts in panels] == [2, 1, 2]
     lo, hi = _expected_policy_range(0, [1, 2, 3, 4, 5])
-    assert plots.colour_limits(t for _, ts in panels for t in ts) == pytest.approx((lo, hi))
+    assert plot_data.colour_limits(t for _, ts in panels for t in ts) == pytest.approx((lo, hi))
     fig = plots.trajectories_figure(panels, 0)
     coloured = [c for ax in fig.axes for c in ax.collections
                 if isinstance(c, LineCollection) and c.get_array() is not None]
@@ -168,9 +168,10 @@ def test_trajectory_colour_scale_is_the_range_of_the_plotted_policy_ticks(experi
 
 
 def test_episodes_without_policy_ticks_leave_a_note_and_no_colour_bar(experiment: Path) -> None:
-    run = plots.finished_seeds(experiment)[0]
-    only_failsafe = [t for t in plots.load_tracks(run, "Rollout", "static") if not t.coloured.any()]
-    assert len(only_failsafe) == 1 and plots.colour_limits(only_failsafe) is None
+    run = plot_data.finished_seeds(experiment)[0]
+    only_failsafe = [t for t in plot_data.load_tracks(run, "Rollout", "static")
+                     if not t.coloured.any()]
+    assert len(only_failsafe) == 1 and plot_data.colour_limits(only_failsafe) is None
     fig = plots.trajectories_figure([("Rollout", only_failsafe), ("R.A.I.", [])], 0)
     texts = [t.get_text() for ax in fig.axes for t in ax.texts]
     assert "no policy ticks with an uncertainty" in texts
@@ -180,8 +181,8 @@ def test_episodes_without_policy_ticks_leave_a_note_and_no_colour_bar(experiment
 
 
 def test_missing_moving_conditions_get_a_note(experiment: Path) -> None:
-    run = plots.finished_seeds(experiment)[0]
-    tracks = {c: plots.load_tracks(run, c, "moving") for c in ("PID", "Policy (adapted)")}
+    run = plot_data.finished_seeds(experiment)[0]
+    tracks = {c: plot_data.load_tracks(run, c, "moving") for c in ("PID", "Policy (adapted)")}
     assert len(tracks["PID"]) == 1 and len(tracks["Policy (adapted)"]) == 1
     fig = plots.moving_figure(tracks, 0)
     texts = {t.get_text() for ax in fig.axes for t in ax.texts}
@@ -193,13 +194,13 @@ def test_missing_moving_conditions_get_a_note(experiment: Path) -> None:
 
 def test_unreadable_episode_is_skipped(experiment: Path) -> None:
     episode_path(experiment / "seed_000" / "dataset", 5).write_bytes(b"not parquet")
-    run = plots.finished_seeds(experiment)[0]
-    assert [t.episode_index for t in plots.load_tracks(run, "R.A.I.", "static")] == [4]
+    run = plot_data.finished_seeds(experiment)[0]
+    assert [t.episode_index for t in plot_data.load_tracks(run, "R.A.I.", "static")] == [4]
     assert len(plots.plot_experiment(experiment)) == 5
 
 
 def test_landing_means_are_drawn_east_right_north_up(experiment: Path) -> None:
-    runs = plots.finished_seeds(experiment)
+    runs = plot_data.finished_seeds(experiment)
     fig = plots.landing_figure(runs)
     rai = [r for run in runs for r in run.rows if r.condition == "R.A.I."]
     for ax in fig.axes[:2]:
@@ -213,8 +214,8 @@ def test_landing_means_are_drawn_east_right_north_up(experiment: Path) -> None:
 
 
 def test_seed_error_points_are_per_seed_radial_means(experiment: Path) -> None:
-    runs = plots.finished_seeds(experiment)
-    pts = plots.seed_error_points(runs)
+    runs = plot_data.finished_seeds(experiment)
+    pts = plot_data.seed_error_points(runs)
     for run in runs:
         rs = [r.r_cm for r in run.rows if r.condition == "Rollout"]
         assert pts["Rollout"][run.seed] == pytest.approx(np.mean(rs))
@@ -223,7 +224,7 @@ def test_seed_error_points_are_per_seed_radial_means(experiment: Path) -> None:
 
 def test_uncertainty_positions_keep_session_order_and_drop_non_policy_episodes(
         experiment: Path) -> None:
-    pos = plots.uncertainty_positions(plots.finished_seeds(experiment))
+    pos = plot_data.uncertainty_positions(plot_data.finished_seeds(experiment))
     assert list(pos) == [1, 3, 4, 5, 8, 9]  # demo, failsafe-only rollout, baselines dropped
     assert [x for x, _ in pos.values()] == list(range(6))
     assert [p for _, p in pos.values()] == ["rollout", "intervene", "rai", "rai",
@@ -232,7 +233,7 @@ def test_uncertainty_positions_keep_session_order_and_drop_non_policy_episodes(
 
 def test_tick_paths_give_each_tick_a_polyline_through_it() -> None:
     xy = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
-    p = plots.tick_paths(xy)
+    p = plot_data.tick_paths(xy)
     assert p.shape == (3, 3, 2)
     np.testing.assert_allclose(p[:, 1], xy)
     np.testing.assert_allclose(p[:-1, 2], p[1:, 0])  # consecutive ticks join up

@@ -126,3 +126,20 @@ def test_model_rejects_mismatched_normaliser() -> None:
     with pytest.raises(ValueError, match="hidden"):
         small = PolicyConfig(hidden=(10,), dropout_layers=1)
         Model(small, init_weights(cfg, 5, 4, 0), Normaliser.identity(5, 4))
+
+
+def test_output_std_floor_bounds_a_barely_used_axis() -> None:
+    import numpy as np
+
+    from aerolearn.policy import Normaliser
+
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=(1000, 4))
+    y[:, 3] = 0.0
+    y[::100, 3] = 0.02  # a pilot who (almost) never yaws
+    free = Normaliser.fit(rng.normal(size=(1000, 5)), y)
+    floored = Normaliser.fit(rng.normal(size=(1000, 5)), y, out_std_floor=(0.1, 0.1, 0.05, 0.08))
+    assert free.out_std[3] < 0.01
+    assert floored.out_std[3] == 0.08
+    assert floored.out_std[:3] == free.out_std[:3]  # the used axes are untouched
+    assert max(abs(v) for v in floored.norm_y(y)[:, 3]) < 0.3

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from aerolearn.buffer import ReplayBuffer
+from aerolearn.features import FeatureSpec
 from aerolearn.policy_runtime import PolicyRuntime
 from aerolearn.settings import AppConfig, load_settings
 from aerolearn.types import EpisodeKind, Sample, Source
@@ -17,7 +18,8 @@ from aerolearn.types import EpisodeKind, Sample, Source
 def _cfg() -> AppConfig:
     cfg = load_settings("configs/sitl.toml")
     return replace(cfg, trainer=replace(cfg.trainer, initial_epochs=3, finetune_epochs=2),
-                   policy=replace(cfg.policy, mc_samples=64))
+                   policy=replace(cfg.policy, mc_samples=64),
+                   features=FeatureSpec("sincos"))  # 5 inputs, as the synthetic data below
 
 
 def _buffer(n: int, action_scale: float = 1.0, seed: int = 0) -> ReplayBuffer:

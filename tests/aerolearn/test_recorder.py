@@ -19,14 +19,15 @@ import pytest
 
 from aerolearn.buffer import SampleColumns
 from aerolearn.dataset import (
-    dataset_info,
     episode_path,
     read_episode,
     read_episode_record,
     read_episodes_jsonl,
 )
+from aerolearn.dataset_info import dataset_info
 from aerolearn.errors import JournalError
-from aerolearn.journal import DiskIO, JournalConfig, journal_path, read_journal
+from aerolearn.journal import DiskIO, JournalConfig
+from aerolearn.journal_format import journal_path, read_journal
 from aerolearn.recorder import EpisodeMeta, Recorder
 from aerolearn.types import EpisodeKind, LandingOutcome, StartPose
 

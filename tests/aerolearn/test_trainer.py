@@ -25,7 +25,7 @@ def _data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 async def test_refreshes_twice_on_one_worker_and_failures_keep_previous_weights() -> None:
     x, y = _data(1200, 0)
     cfg = TrainerConfig(initial_epochs=4, finetune_epochs=2, timeout_s=60)
-    async with BackgroundTrainer(cfg) as tr:
+    async with BackgroundTrainer(cfg, features=FeatureSpec("sincos")) as tr:
         pid = tr.worker_pid
         first = await tr.train(x, y, seed=1, data=DataSummary(1200, 1200, 0, 10))
         assert first.accepted and first.checkpoint is not None, first.reason
@@ -67,7 +67,7 @@ async def test_wrong_width_is_refused_before_the_worker() -> None:
 async def test_killed_hung_or_cancelled_worker_is_replaced() -> None:
     x, y = _data(2000, 3)
     cfg = TrainerConfig(timeout_s=3.0, finetune_epochs=1)
-    async with BackgroundTrainer(cfg) as tr:
+    async with BackgroundTrainer(cfg, features=FeatureSpec("sincos")) as tr:
         # killed mid-job
         task = asyncio.create_task(tr.train(x, y, epochs=10_000))
         await asyncio.sleep(0.5)

@@ -161,3 +161,16 @@ def test_uncertainty_is_larger_far_from_the_training_data() -> None:
     far_x[:, 4] += 10.0  # and 10 m higher
     far = est.estimate_batch(far_x).uncertainty
     assert np.median(far) > 1.3 * np.median(near), (np.median(far), np.median(near))
+
+
+def test_training_with_dropout_lowers_uncertainty_on_the_training_states() -> None:
+    """The mechanism behind 'interventions reduce uncertainty': dropout training minimises
+    (mean − y)² + Var_dropout on the states it sees, so continued training on a region lowers
+    the MC-dropout spread there (and less so far away)."""
+    x, y = _demo_data(3000, 1)
+    short = fit(None, x, y, epochs=5, seed=0)
+    long = fit(short.model, x, y, epochs=60, seed=0)
+    on = _demo_data(300, 2)[0]
+    u_short = MCDropoutEstimator(short.model, seed=0).estimate_batch(on).uncertainty
+    u_long = MCDropoutEstimator(long.model, seed=0).estimate_batch(on).uncertainty
+    assert np.mean(u_long) < 0.7 * np.mean(u_short), (np.mean(u_long), np.mean(u_short))

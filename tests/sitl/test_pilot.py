@@ -15,11 +15,9 @@ from sitl.pilot import (
     PilotConfig,
     PilotView,
     SimulatedPilot,
-    SupervisorState,
     horizontal_command,
     next_phase,
     perceive,
-    supervise,
     to_heading,
     vertical_command,
     wrap_pi,
@@ -29,6 +27,7 @@ from sitl.runner import fly_episode
 from sitl.sim import PadConfig, SimConfig, Simulator
 from sitl.starts import paper_starts, ring_starts
 from sitl.state import TruthState
+from sitl.supervisor import SupervisorState, supervise
 
 SHAPE = StickShape()
 QUIET = PilotConfig(position_noise_m=0.0, height_noise_m=0.0, yaw_noise_rad=0.0,
