@@ -54,7 +54,9 @@ async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool
     print()
     print(summary_table(results))
     uncertainty_line(results)
-    print(f"\nsession finished in {time.perf_counter() - t0:.1f} s wall; data and policies in {root}")
+    print(
+        f"\nsession finished in {time.perf_counter() - t0:.1f} s wall; data and policies in {root}"
+    )
     return 0
 
 
@@ -100,8 +102,10 @@ def uncertainty_line(results: list[PhaseResult]) -> None:
         before = summarise(by["rollout"]).mean_uncertainty
         after = summarise(by["rai"]).mean_uncertainty
         if after > 0:
-            print(f"mean uncertainty: rollout {before:.5f} → after interventions {after:.5f} "
-                  f"(reduced {before / after:.2f}×)")
+            print(
+                f"mean uncertainty: rollout {before:.5f} → after interventions {after:.5f} "
+                f"(reduced {before / after:.2f}×)"
+            )
 
 
 async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> int:
@@ -115,7 +119,10 @@ async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> 
     try:
         task = __import__("asyncio").create_task(rt.run())
         n = epochs if epochs is not None else cfg.trainer.initial_epochs
-        print(f"training {n} epochs on {buffer.human_count} human samples from {dataset} …", flush=True)
+        print(
+            f"training {n} epochs on {buffer.human_count} human samples from {dataset} …",
+            flush=True,
+        )
         report = await rt.train_now(buffer, n)
         task.cancel()
     finally:

@@ -84,8 +84,11 @@ def _convert(tp: Any, value: Any, key: str, source: str) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(args[0], v, f"{key}[{i}]", source) for i, v in enumerate(value))
         if len(args) != len(value):
-            raise ConfigError(key, f"must have {len(args)} entries, got {len(value)}", source=source)
-        return tuple(_convert(a, v, f"{key}[{i}]", source) for i, (a, v) in enumerate(zip(args, value)))
+            raise ConfigError(
+                key, f"must have {len(args)} entries, got {len(value)}", source=source
+            )
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_convert(a, v, f"{key}[{i}]", source) for i, (a, v) in pairs)
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(key, f"must be a table, got {value!r}", source=source)
@@ -119,6 +122,7 @@ def _scalar(tp: Any, value: Any, key: str, source: str) -> Any:
 
 # ---- checks for __post_init__ ------------------------------------------------------------
 
+
 def check_range(key: str, value: float, lo: float | None = None, hi: float | None = None) -> None:
     """Raise ConfigError unless lo <= value <= hi (either bound may be None)."""
     if (lo is not None and value < lo) or (hi is not None and value > hi):
@@ -143,7 +147,7 @@ def check_choice(key: str, value: object, allowed: Iterable[object]) -> None:
 
 def check_increasing(key: str, values: tuple[float, ...]) -> None:
     """Raise ConfigError unless values are strictly increasing."""
-    if any(b <= a for a, b in zip(values, values[1:])):
+    if any(b <= a for a, b in zip(values, values[1:], strict=False)):
         raise ConfigError(key, f"must be strictly increasing, got {list(values)}", value=values)
 
 

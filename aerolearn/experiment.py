@@ -43,10 +43,18 @@ from sitl.pad import PadConfig
 from sitl.starts import paper_starts
 
 CONDITION = {  # phase name → condition label in the paper's table
-    "demo": "Demo", "rollout": "Rollout", "intervene": "Interventions", "rai": "R.A.I.",
-    "pid": "PID", "mrac": "MRAC", "lqr": "LQR",
-    "moving_pid": "PID", "moving_mrac": "MRAC", "moving_lqr": "LQR",
-    "moving_before": "Policy (stationary)", "moving_intervene": "Interventions",
+    "demo": "Demo",
+    "rollout": "Rollout",
+    "intervene": "Interventions",
+    "rai": "R.A.I.",
+    "pid": "PID",
+    "mrac": "MRAC",
+    "lqr": "LQR",
+    "moving_pid": "PID",
+    "moving_mrac": "MRAC",
+    "moving_lqr": "LQR",
+    "moving_before": "Policy (stationary)",
+    "moving_intervene": "Interventions",
     "moving_after": "Policy (adapted)",
 }
 
@@ -58,10 +66,14 @@ def paper_phases(cfg: AppConfig, seed: int) -> list[Phase]:
     rollouts = tuple(starts.rollouts[: cfg.session.rollouts])
     still = PadConfig(motion="static")
     moving = PadConfig(motion="line", speed_mps=cfg.session.moving_speed_mps)
-    base = [Phase(n, EpisodeKind.BASELINE, rollouts, "off", controller=n, pad=still)
-            for n in ("pid", "mrac", "lqr")]
-    mbase = [Phase(f"moving_{n}", EpisodeKind.BASELINE, rollouts, "off", controller=n, pad=moving)
-             for n in ("pid", "mrac", "lqr")]
+    base = [
+        Phase(n, EpisodeKind.BASELINE, rollouts, "off", controller=n, pad=still)
+        for n in ("pid", "mrac", "lqr")
+    ]
+    mbase = [
+        Phase(f"moving_{n}", EpisodeKind.BASELINE, rollouts, "off", controller=n, pad=moving)
+        for n in ("pid", "mrac", "lqr")
+    ]
     return [*static, *base, *mbase, *moving_protocol(cfg, starts)]
 
 
@@ -69,8 +81,14 @@ def quick_config(cfg: AppConfig) -> AppConfig:
     """The reduced protocol of the tests and smoke runs: few starts, few epochs."""
     return replace(
         cfg,
-        session=replace(cfg.session, demos=3, rollouts=2, intervention_episodes=1,
-                        moving_interventions=1, live_status=False),
+        session=replace(
+            cfg.session,
+            demos=3,
+            rollouts=2,
+            intervention_episodes=1,
+            moving_interventions=1,
+            live_status=False,
+        ),
         trainer=replace(cfg.trainer, initial_epochs=3, finetune_epochs=2),
         policy=replace(cfg.policy, mc_samples=200),
         link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=25.0)),
@@ -102,8 +120,10 @@ class Progress:
         el = time.monotonic() - self.t0
         eta = el / frac - el if frac > 0 else math.nan
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        line = (f"[{bar}] {self.done}/{self.total} episodes  seed {seed}  {phase:<16s} "
-                f"{el:5.0f} s elapsed, eta {eta:4.0f} s")
+        line = (
+            f"[{bar}] {self.done}/{self.total} episodes  seed {seed}  {phase:<16s} "
+            f"{el:5.0f} s elapsed, eta {eta:4.0f} s"
+        )
         if self.tty:
             self.stream.write("\r" + line)
         elif self.done % 10 == 0 or self.done == self.total:
@@ -121,29 +141,44 @@ def _rows(seed: int, results: Sequence[PhaseResult]) -> list[EpisodeRow]:
         pad = res.phase.pad
         for st in res.episodes:
             o = st.outcome
-            rows.append(EpisodeRow(
-                seed=seed, phase=res.phase.name, condition=CONDITION.get(res.phase.name, res.phase.name),
-                pad="static" if pad is None or pad.motion == "static" else "moving",
-                episode_index=st.index, controller=res.phase.controller,
-                start_north_m=st.spec.start.north_m, start_east_m=st.spec.start.east_m,
-                start_alt_m=st.spec.start.altitude_m,
-                landed=bool(o and o.landed), on_pad=bool(o and o.landed and o.on_pad),
-                x_cm=100 * o.x_m if o else math.nan, y_cm=100 * o.y_m if o else math.nan,
-                r_cm=100 * o.r_m if o else math.nan,
-                touchdown_mps=o.touchdown_speed_mps if o else math.nan,
-                duration_s=o.duration_s if o else math.nan, reason=o.reason if o else "none",
-                mean_uncertainty=st.mean_uncertainty, interventions=st.interventions,
-                intervention_s=st.intervention_s, policy_version=st.policy_version,
-            ))
+            rows.append(
+                EpisodeRow(
+                    seed=seed,
+                    phase=res.phase.name,
+                    condition=CONDITION.get(res.phase.name, res.phase.name),
+                    pad="static" if pad is None or pad.motion == "static" else "moving",
+                    episode_index=st.index,
+                    controller=res.phase.controller,
+                    start_north_m=st.spec.start.north_m,
+                    start_east_m=st.spec.start.east_m,
+                    start_alt_m=st.spec.start.altitude_m,
+                    landed=bool(o and o.landed),
+                    on_pad=bool(o and o.landed and o.on_pad),
+                    x_cm=100 * o.x_m if o else math.nan,
+                    y_cm=100 * o.y_m if o else math.nan,
+                    r_cm=100 * o.r_m if o else math.nan,
+                    touchdown_mps=o.touchdown_speed_mps if o else math.nan,
+                    duration_s=o.duration_s if o else math.nan,
+                    reason=o.reason if o else "none",
+                    mean_uncertainty=st.mean_uncertainty,
+                    interventions=st.interventions,
+                    intervention_s=st.intervention_s,
+                    policy_version=st.policy_version,
+                )
+            )
     return rows
 
 
 async def _run_seed(cfg: AppConfig, seed: int, root: Path, progress: Progress) -> SeedSummary:
     phases = paper_phases(cfg, seed)
     t0 = time.perf_counter()
-    seed_cfg = replace(cfg, run=replace(cfg.run, seed=seed, data_dir=str(root)),
-                       trainer=replace(cfg.trainer, seed=seed))
+    seed_cfg = replace(
+        cfg,
+        run=replace(cfg.run, seed=seed, data_dir=str(root)),
+        trainer=replace(cfg.trainer, seed=seed),
+    )
     async with open_daemon(seed_cfg, root) as d:
+
         def step(phase: Phase, i: int, st: object) -> None:
             progress.step(seed, phase.name)
 

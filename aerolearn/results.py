@@ -15,6 +15,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 PAPER = {  # Ganesh et al., Table 1: (μx, μy, μr), (σx, σy, σr) in cm
     "PID": ((-6.73, 2.57, 17.99), (15.35, 11.39, 6.27)),
@@ -61,11 +62,16 @@ def read_rows(path: Path) -> list[EpisodeRow]:
     rows = []
     with path.open(newline="") as fh:
         for raw in csv.DictReader(fh):
-            kw = {}
+            kw: dict[str, Any] = {}
             for k, v in raw.items():
                 t = types[k]
-                kw[k] = (v == "True") if t == "bool" else int(v) if t == "int" else (
-                    float(v) if t == "float" else v)
+                kw[k] = (
+                    (v == "True")
+                    if t == "bool"
+                    else int(v)
+                    if t == "int"
+                    else (float(v) if t == "float" else v)
+                )
             rows.append(EpisodeRow(**kw))
     return rows
 
@@ -105,7 +111,10 @@ def condition_stats(rows: Iterable[EpisodeRow], condition: str, pad: str) -> Con
     down = [r for r in sel if r.landed]
     cols = ([r.x_cm for r in down], [r.y_cm for r in down], [r.r_cm for r in down])
     return ConditionStats(
-        condition=condition, pad=pad, attempts=len(sel), on_pad=sum(r.on_pad for r in sel),
+        condition=condition,
+        pad=pad,
+        attempts=len(sel),
+        on_pad=sum(r.on_pad for r in sel),
         mu=tuple(mean(c) for c in cols),  # type: ignore[arg-type]
         sigma=tuple(std(c) for c in cols),  # type: ignore[arg-type]
         touchdown_mps=mean([r.touchdown_mps for r in down]),
@@ -138,9 +147,11 @@ def _f(v: float, nd: int = 2) -> str:
 
 def static_table(per_seed: dict[int, list[EpisodeRow]]) -> list[str]:
     pooled = [r for rows in per_seed.values() for r in rows]
-    lines = ["| condition | μx | μy | μr | σx | σy | σr | μr across seeds (mean ± sd) | "
-             "on pad | v_td m/s | t land s | uncertainty | paper μx μy μr | paper σx σy σr |",
-             "|---|" + "---|" * 13]
+    lines = [
+        "| condition | μx | μy | μr | σx | σy | σr | μr across seeds (mean ± sd) | "
+        "on pad | v_td m/s | t land s | uncertainty | paper μx μy μr | paper σx σy σr |",
+        "|---|" + "---|" * 13,
+    ]
     for c in STATIC_ORDER:
         st = condition_stats(pooled, c, "static")
         per = [condition_stats(rows, c, "static").mu[2] for rows in per_seed.values()]
@@ -149,37 +160,50 @@ def static_table(per_seed: dict[int, list[EpisodeRow]]) -> list[str]:
             f"| {c} | {_f(st.mu[0])} | {_f(st.mu[1])} | {_f(st.mu[2])} | {_f(st.sigma[0])} | "
             f"{_f(st.sigma[1])} | {_f(st.sigma[2])} | {_f(mean(per))} ± {_f(std(per))} | "
             f"{st.on_pad}/{st.attempts} | {_f(st.touchdown_mps)} | {_f(st.time_to_land_s, 1)} | "
-            f"{_f(st.mean_uncertainty, 5)} | {pm[0]} {pm[1]} {pm[2]} | {ps[0]} {ps[1]} {ps[2]} |")
+            f"{_f(st.mean_uncertainty, 5)} | {pm[0]} {pm[1]} {pm[2]} | {ps[0]} {ps[1]} {ps[2]} |"
+        )
     return lines
 
 
 def moving_table(per_seed: dict[int, list[EpisodeRow]]) -> list[str]:
     pooled = [r for rows in per_seed.values() for r in rows]
-    lines = ["| condition (moving pad) | on pad | seeds with ≥ half on pad | μr cm | σr cm | "
-             "uncertainty |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| condition (moving pad) | on pad | seeds with ≥ half on pad | μr cm | σr cm | "
+        "uncertainty |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in MOVING_ORDER:
         st = condition_stats(pooled, c, "moving")
-        good = sum(1 for rows in per_seed.values()
-                   if (s := condition_stats(rows, c, "moving")).attempts
-                   and s.on_pad * 2 >= s.attempts)
-        lines.append(f"| {c} | {st.on_pad}/{st.attempts} | {good}/{len(per_seed)} | "
-                     f"{_f(st.mu[2])} | {_f(st.sigma[2])} | {_f(st.mean_uncertainty, 5)} |")
+        good = sum(
+            1
+            for rows in per_seed.values()
+            if (s := condition_stats(rows, c, "moving")).attempts and s.on_pad * 2 >= s.attempts
+        )
+        lines.append(
+            f"| {c} | {st.on_pad}/{st.attempts} | {good}/{len(per_seed)} | "
+            f"{_f(st.mu[2])} | {_f(st.sigma[2])} | {_f(st.mean_uncertainty, 5)} |"
+        )
     return lines
 
 
 def per_seed_table(per_seed: dict[int, list[EpisodeRow]]) -> list[str]:
-    lines = ["| seed | Rollout μr | R.A.I. μr | R.A.I. < Rollout | uncertainty Rollout → R.A.I. "
-             "(factor) | interventions (static) | adapted policy on moving pad |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| seed | Rollout μr | R.A.I. μr | R.A.I. < Rollout | uncertainty Rollout → R.A.I. "
+        "(factor) | interventions (static) | adapted policy on moving pad |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for s, rows in sorted(per_seed.items()):
         ro, rai = (condition_stats(rows, c, "static") for c in ("Rollout", "R.A.I."))
         inter = condition_stats(rows, "Interventions", "static")
         adapted = condition_stats(rows, "Policy (adapted)", "moving")
         lines.append(
-            f"| {s} | {_f(ro.mu[2])} | {_f(rai.mu[2])} | {'yes' if rai.mu[2] < ro.mu[2] else 'no'} | "
+            f"| {s} | {_f(ro.mu[2])} | {_f(rai.mu[2])} | "
+            f"{'yes' if rai.mu[2] < ro.mu[2] else 'no'} | "
             f"{_f(ro.mean_uncertainty, 5)} → {_f(rai.mean_uncertainty, 5)} "
-            f"({_f(reduction_factor(rows))}×) | {inter.interventions} ({inter.intervention_s:.1f} s) | "
-            f"{adapted.on_pad}/{adapted.attempts} |")
+            f"({_f(reduction_factor(rows))}×) | "
+            f"{inter.interventions} ({inter.intervention_s:.1f} s) | "
+            f"{adapted.on_pad}/{adapted.attempts} |"
+        )
     return lines
 
 
@@ -190,29 +214,79 @@ def write_results(out: Path, seeds: int) -> None:
         raise FileNotFoundError(f"no finished seed under {out}")
     with (out / "results.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["seed", "pad", "condition", "attempts", "on_pad", "mu_x_cm", "mu_y_cm",
-                    "mu_r_cm", "sigma_x_cm", "sigma_y_cm", "sigma_r_cm", "touchdown_mps",
-                    "time_to_land_s", "mean_uncertainty", "interventions", "intervention_s",
-                    "paper_mu_r_cm", "paper_sigma_r_cm"])
-        groups = [*((str(s), rows) for s, rows in sorted(per_seed.items())),
-                  ("all", [r for rows in per_seed.values() for r in rows])]
+        w.writerow(
+            [
+                "seed",
+                "pad",
+                "condition",
+                "attempts",
+                "on_pad",
+                "mu_x_cm",
+                "mu_y_cm",
+                "mu_r_cm",
+                "sigma_x_cm",
+                "sigma_y_cm",
+                "sigma_r_cm",
+                "touchdown_mps",
+                "time_to_land_s",
+                "mean_uncertainty",
+                "interventions",
+                "intervention_s",
+                "paper_mu_r_cm",
+                "paper_sigma_r_cm",
+            ]
+        )
+        groups = [
+            *((str(s), rows) for s, rows in sorted(per_seed.items())),
+            ("all", [r for rows in per_seed.values() for r in rows]),
+        ]
         for label, rows in groups:
-            for pad, order in (("static", (*STATIC_ORDER, "Interventions")),
-                               ("moving", (*MOVING_ORDER, "Interventions"))):
+            for pad, order in (
+                ("static", (*STATIC_ORDER, "Interventions")),
+                ("moving", (*MOVING_ORDER, "Interventions")),
+            ):
                 for c in order:
                     st = condition_stats(rows, c, pad)
                     paper = PAPER.get(c) if pad == "static" else None
-                    w.writerow([label, pad, c, st.attempts, st.on_pad, *st.mu, *st.sigma,
-                                st.touchdown_mps, st.time_to_land_s, st.mean_uncertainty,
-                                st.interventions, st.intervention_s,
-                                paper[0][2] if paper else "", paper[1][2] if paper else ""])
+                    w.writerow(
+                        [
+                            label,
+                            pad,
+                            c,
+                            st.attempts,
+                            st.on_pad,
+                            *st.mu,
+                            *st.sigma,
+                            st.touchdown_mps,
+                            st.time_to_land_s,
+                            st.mean_uncertainty,
+                            st.interventions,
+                            st.intervention_s,
+                            paper[0][2] if paper else "",
+                            paper[1][2] if paper else "",
+                        ]
+                    )
     factors = [reduction_factor(rows) for rows in per_seed.values()]
-    md = [f"# Paper reproduction in SITL — {len(per_seed)} seed(s)", "",
-          "Landing position of the vehicle relative to the pad centre (cm), over episodes "
-          "that touched down; 'on pad' counts touchdowns on the pad over all attempts.", "",
-          "## Static pad", "", *static_table(per_seed), "",
-          f"Uncertainty reduction Rollout → R.A.I. per seed: "
-          f"{', '.join(_f(f) for f in factors)}× (mean {_f(mean(factors))}×; paper ≈ 5×).", "",
-          "## Moving pad (0.25 m/s)", "", *moving_table(per_seed), "",
-          "## Per seed", "", *per_seed_table(per_seed), ""]
+    md = [
+        f"# Paper reproduction in SITL — {len(per_seed)} seed(s)",
+        "",
+        "Landing position of the vehicle relative to the pad centre (cm), over episodes "
+        "that touched down; 'on pad' counts touchdowns on the pad over all attempts.",
+        "",
+        "## Static pad",
+        "",
+        *static_table(per_seed),
+        "",
+        f"Uncertainty reduction Rollout → R.A.I. per seed: "
+        f"{', '.join(_f(f) for f in factors)}× (mean {_f(mean(factors))}×; paper ≈ 5×).",
+        "",
+        "## Moving pad (0.25 m/s)",
+        "",
+        *moving_table(per_seed),
+        "",
+        "## Per seed",
+        "",
+        *per_seed_table(per_seed),
+        "",
+    ]
     (out / "results.md").write_text("\n".join(md))

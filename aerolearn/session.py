@@ -55,15 +55,31 @@ def static_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
     pad = PadConfig(motion="static")
     tr = cfg.trainer
     phases = [
-        Phase("demo", EpisodeKind.DEMONSTRATION, tuple(st.demos[: s.demos]), "demonstrate",
-              controller="human", pad=pad, train_epochs=tr.initial_epochs, calibrate_cues=True),
+        Phase(
+            "demo",
+            EpisodeKind.DEMONSTRATION,
+            tuple(st.demos[: s.demos]),
+            "demonstrate",
+            controller="human",
+            pad=pad,
+            train_epochs=tr.initial_epochs,
+            calibrate_cues=True,
+        ),
         Phase("rollout", EpisodeKind.AUTONOMOUS, tuple(st.rollouts[: s.rollouts]), "off", pad=pad),
-        Phase("intervene", EpisodeKind.AUTONOMOUS, tuple(st.interventions[: s.intervention_episodes]),
-              "supervise", pad=pad, train_epochs=tr.finetune_epochs, train_each_episode=True),
+        Phase(
+            "intervene",
+            EpisodeKind.AUTONOMOUS,
+            tuple(st.interventions[: s.intervention_episodes]),
+            "supervise",
+            pad=pad,
+            train_epochs=tr.finetune_epochs,
+            train_each_episode=True,
+        ),
     ]
     if s.final_rollouts:
-        phases.append(Phase("rai", EpisodeKind.AUTONOMOUS, tuple(st.rollouts[: s.rollouts]), "off",
-                            pad=pad))
+        phases.append(
+            Phase("rai", EpisodeKind.AUTONOMOUS, tuple(st.rollouts[: s.rollouts]), "off", pad=pad)
+        )
     return phases
 
 
@@ -76,8 +92,14 @@ def moving_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
     inter = tuple((st.interventions * 4)[: s.moving_interventions])
     return [
         Phase("moving_before", EpisodeKind.AUTONOMOUS, attempts, "off", pad=pad),
-        Phase("moving_intervene", EpisodeKind.AUTONOMOUS, inter, "supervise", pad=pad,
-              train_epochs=cfg.trainer.finetune_epochs),
+        Phase(
+            "moving_intervene",
+            EpisodeKind.AUTONOMOUS,
+            inter,
+            "supervise",
+            pad=pad,
+            train_epochs=cfg.trainer.finetune_epochs,
+        ),
         Phase("moving_after", EpisodeKind.AUTONOMOUS, attempts, "off", pad=pad),
     ]
 
@@ -96,17 +118,26 @@ async def run_phases(
         for i, start in enumerate(phase.starts):
             episode_seed += 1
             spec = EpisodeSpec(
-                kind=phase.kind, start=start, seed=episode_seed, phase=phase.name,
-                pad=phase.pad, pilot_mode=phase.pilot_mode, controller=phase.controller,
+                kind=phase.kind,
+                start=start,
+                seed=episode_seed,
+                phase=phase.name,
+                pad=phase.pad,
+                pilot_mode=phase.pilot_mode,
+                controller=phase.controller,
             )
             stats = await d.fly_episode(spec)
             res.episodes.append(stats)
             if progress is not None:
                 progress(phase, i, stats)
             if phase.train_each_episode and phase.train_epochs and stats.human_ticks:
-                res.trainings.append(str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs)))
+                res.trainings.append(
+                    str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs))
+                )
         if phase.train_epochs and not phase.train_each_episode:
-            res.trainings.append(str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs)))
+            res.trainings.append(
+                str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs))
+            )
         if phase.calibrate_cues:
             await d.calibrate_cues()
         results.append(res)
@@ -115,6 +146,7 @@ async def run_phases(
 
 # -- reporting -------------------------------------------------------------------------------
 
+
 def episode_line(phase: Phase, i: int, st: EpisodeStats) -> str:
     """One line per finished episode for the live log."""
     o = st.outcome
@@ -122,10 +154,14 @@ def episode_line(phase: Phase, i: int, st: EpisodeStats) -> str:
         land = "no outcome"
     else:
         where = "on pad" if o.on_pad else ("floor" if o.landed else o.reason)
-        land = f"r={100 * o.r_m:5.1f} cm {where:7s} v={o.touchdown_speed_mps:.2f} m/s t={o.duration_s:4.1f} s"
+        land = (f"r={100 * o.r_m:5.1f} cm {where:7s} v={o.touchdown_speed_mps:.2f} m/s "
+                f"t={o.duration_s:4.1f} s")
     unc = "" if math.isnan(st.mean_uncertainty) else f" unc={st.mean_uncertainty:.4f}"
-    inter = f" interventions={st.interventions} ({st.intervention_s:.1f} s)" if st.interventions else ""
-    return f"[{phase.name:>9s} {i + 1:2d}/{len(phase.starts)}] ep {st.index:3d} {land}{unc}{inter} v{st.policy_version}"
+    inter = (
+        f" interventions={st.interventions} ({st.intervention_s:.1f} s)" if st.interventions else ""
+    )
+    head = f"[{phase.name:>9s} {i + 1:2d}/{len(phase.starts)}] ep {st.index:3d}"
+    return f"{head} {land}{unc}{inter} v{st.policy_version}"
 
 
 @dataclass(frozen=True)
@@ -159,8 +195,12 @@ def summarise(res: PhaseResult) -> PhaseSummary:
         name=res.phase.name,
         n=len(res.episodes),
         landed_on_pad=sum(1 for o in outs if o.on_pad),
-        mean_x_cm=_mean(xs), mean_y_cm=_mean(ys), mean_r_cm=_mean(rs),
-        std_x_cm=_std(xs), std_y_cm=_std(ys), std_r_cm=_std(rs),
+        mean_x_cm=_mean(xs),
+        mean_y_cm=_mean(ys),
+        mean_r_cm=_mean(rs),
+        std_x_cm=_std(xs),
+        std_y_cm=_std(ys),
+        std_r_cm=_std(rs),
         touchdown_mps=_mean([o.touchdown_speed_mps for o in outs]),
         time_to_land_s=_mean([o.duration_s for o in outs]),
         mean_uncertainty=_mean(uncs),
@@ -182,15 +222,18 @@ def _std(v: Sequence[float]) -> float:
 
 def summary_table(results: Sequence[PhaseResult]) -> str:
     """The closing table: one row per phase."""
-    head = (f"{'phase':>16s} {'n':>3s} {'on pad':>6s} {'μx cm':>7s} {'μy cm':>7s} {'μr cm':>7s} "
-            f"{'σr cm':>7s} {'v_td':>5s} {'t s':>5s} {'uncert.':>9s} {'interv.':>7s}")
+    head = (
+        f"{'phase':>16s} {'n':>3s} {'on pad':>6s} {'μx cm':>7s} {'μy cm':>7s} {'μr cm':>7s} "
+        f"{'σr cm':>7s} {'v_td':>5s} {'t s':>5s} {'uncert.':>9s} {'interv.':>7s}"
+    )
     lines = [head, "-" * len(head)]
     for r in results:
         if not r.episodes:
             continue
         s = summarise(r)
         lines.append(
-            f"{s.name:>16s} {s.n:3d} {s.landed_on_pad:3d}/{s.n:<2d} {s.mean_x_cm:7.1f} {s.mean_y_cm:7.1f} "
+            f"{s.name:>16s} {s.n:3d} {s.landed_on_pad:3d}/{s.n:<2d} "
+            f"{s.mean_x_cm:7.1f} {s.mean_y_cm:7.1f} "
             f"{s.mean_r_cm:7.1f} {s.std_r_cm:7.1f} {s.touchdown_mps:5.2f} {s.time_to_land_s:5.1f} "
             f"{s.mean_uncertainty:9.5f} {s.interventions:3d}/{s.intervention_s:4.1f}s"
         )

@@ -35,7 +35,10 @@ from sitl.pilot import PilotConfig
 
 LINKS: dict[str, tuple[str, str]] = {
     "sim": ("aerolearn.links.sim_link:SimLinkConfig", "aerolearn.links.sim_link:SimLink"),
-    "mavsdk": ("aerolearn.links.mavsdk_link:MavsdkLinkConfig", "aerolearn.links.mavsdk_link:MavsdkLink"),
+    "mavsdk": (
+        "aerolearn.links.mavsdk_link:MavsdkLinkConfig",
+        "aerolearn.links.mavsdk_link:MavsdkLink",
+    ),
     "rosflight": (
         "aerolearn.links.rosflight_link:RosflightLinkConfig",
         "aerolearn.links.rosflight_link:RosflightLink",
@@ -168,7 +171,8 @@ def settings_from_mapping(data: dict[str, Any], source: str = "") -> AppConfig:
     link_type = link_table.pop("type", "sim")
     if link_type not in LINKS:
         raise ConfigError(
-            "link.type", f"got {link_type!r}; allowed: {', '.join(map(repr, LINKS))}",
+            "link.type",
+            f"got {link_type!r}; allowed: {', '.join(map(repr, LINKS))}",
             source=source,
         )
     cfg_cls = load_backend(LINKS[link_type][0])

@@ -64,8 +64,14 @@ async def _fly_for(d: Daemon, seconds: float, seed: int) -> int:
     for start in ring_starts(seed, 1000):
         if time.monotonic() >= t_end:
             break
-        spec = EpisodeSpec(EpisodeKind.AUTONOMOUS, start, seed=seed + episodes, phase="bench",
-                           pad=PadConfig(), pilot_mode="off")
+        spec = EpisodeSpec(
+            EpisodeKind.AUTONOMOUS,
+            start,
+            seed=seed + episodes,
+            phase="bench",
+            pad=PadConfig(),
+            pilot_mode="off",
+        )
         await d.fly_episode(spec)
         episodes += 1
     return episodes
@@ -92,19 +98,27 @@ async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None) -> dict[st
     d.timing = None
     late_ms, lat_ms = 1e3 * arr[:, 0], 1e3 * arr[:, 1]
     return {
-        "wall_s": time.monotonic() - t0, "ticks": len(arr), "episodes": episodes,
-        "trainings": trainings, "missed": d.counters.missed_ticks - missed0,
-        "lat_p50": float(np.percentile(lat_ms, 50)), "lat_p99": float(np.percentile(lat_ms, 99)),
-        "lat_max": float(lat_ms.max()), "late_p99": float(np.percentile(late_ms, 99)),
+        "wall_s": time.monotonic() - t0,
+        "ticks": len(arr),
+        "episodes": episodes,
+        "trainings": trainings,
+        "missed": d.counters.missed_ticks - missed0,
+        "lat_p50": float(np.percentile(lat_ms, 50)),
+        "lat_p99": float(np.percentile(lat_ms, 99)),
+        "lat_max": float(lat_ms.max()),
+        "late_p99": float(np.percentile(late_ms, 99)),
         "late_max": float(late_ms.max()),
     }
 
 
 def _print(name: str, r: dict[str, float]) -> None:
-    print(f"{name:>8s}: {r['wall_s']:6.1f} s, {r['ticks']:6.0f} ticks, {r['episodes']:3.0f} episodes, "
-          f"{r['trainings']:3.0f} trainings | latency p50 {r['lat_p50']:.3f} p99 {r['lat_p99']:.3f} "
-          f"max {r['lat_max']:.2f} ms | lateness p99 {r['late_p99']:.2f} max {r['late_max']:.2f} ms"
-          f" | missed ticks {r['missed']:.0f}")
+    print(
+        f"{name:>8s}: {r['wall_s']:6.1f} s, {r['ticks']:6.0f} ticks, "
+        f"{r['episodes']:3.0f} episodes, "
+        f"{r['trainings']:3.0f} trainings | latency p50 {r['lat_p50']:.3f} p99 {r['lat_p99']:.3f} "
+        f"max {r['lat_max']:.2f} ms | lateness p99 {r['late_p99']:.2f} max {r['late_max']:.2f} ms"
+        f" | missed ticks {r['missed']:.0f}"
+    )
 
 
 def main() -> int:
@@ -120,17 +134,25 @@ def main() -> int:
         t0 = time.perf_counter()
         _lockstep_demos(base, root)
         print(f"lockstep demos + first training: {time.perf_counter() - t0:.1f} s", flush=True)
-        rt = replace(base, link=replace(base.link, pacing="realtime"),
-                     run=replace(base.run, inference_deadline_s=0.01))
+        rt = replace(
+            base,
+            link=replace(base.link, pacing="realtime"),
+            run=replace(base.run, inference_deadline_s=0.01),
+        )
 
         async def go() -> tuple[dict[str, float], dict[str, float]]:
             async with open_daemon(rt, root) as d:
                 load = _replicated(d.recorder.buffer, 20_000)
-                print(f"trainer load: {len(load)} samples × {rt.trainer.finetune_epochs} epochs "
-                      "per refresh, back to back", flush=True)
+                print(
+                    f"trainer load: {len(load)} samples × {rt.trainer.finetune_epochs} epochs "
+                    "per refresh, back to back",
+                    flush=True,
+                )
 
                 async def both(dd: Daemon) -> tuple[dict[str, float], dict[str, float]]:
-                    return await _step(dd, args.anchor_s, None), await _step(dd, args.loaded_s, load)
+                    return await _step(dd, args.anchor_s, None), await _step(
+                        dd, args.loaded_s, load
+                    )
 
                 res = await d.run(both)
                 assert res is not None
@@ -139,10 +161,14 @@ def main() -> int:
         anchor, loaded = asyncio.run(go())
     _print("anchor", anchor)
     _print("loaded", loaded)
-    print(f"ratio loaded/anchor: latency p99 {loaded['lat_p99'] / anchor['lat_p99']:.2f}×, "
-          f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×")
-    print("budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
-          f"running → p99 {loaded['lat_p99']:.3f} ms, missed {loaded['missed']:.0f}")
+    print(
+        f"ratio loaded/anchor: latency p99 {loaded['lat_p99'] / anchor['lat_p99']:.2f}×, "
+        f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×"
+    )
+    print(
+        "budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
+        f"running → p99 {loaded['lat_p99']:.3f} ms, missed {loaded['missed']:.0f}"
+    )
     return 0
 
 

@@ -138,7 +138,8 @@ class SimLink:
                     await self._sent.wait()
             except TimeoutError:
                 if self._active:
-                    raise LinkError(self.name, "daemon sent no setpoint within step_timeout_s")
+                    msg = "daemon sent no setpoint within step_timeout_s"
+                    raise LinkError(self.name, msg) from None
                 continue
             if self._active and not self.sim.done:
                 self.sim.set_velocity_setpoint(self._setpoint)

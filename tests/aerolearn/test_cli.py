@@ -14,10 +14,13 @@ from aerolearn.settings import load_settings
 BAD = {
     "unknown key": ("[trainer]\nepochz = 3\n", "trainer.epochz"),
     "out of range": ("[trainer]\ninitial_epochs = 0\n", "trainer.initial_epochs"),
-    "wrong type": ("[run]\ntick_hz = \"fast\"\n", "run.tick_hz"),
-    "bad link": ("[link]\ntype = \"carrier-pigeon\"\n", "link.type"),
-    "bad backend": ("[cues]\ntype = \"laser\"\n", "cues.type"),
-    "nested": ("[link]\ntype = \"sim\"\n[link.sim.pad]\nspeed_mps = -1.0\n", "link.sim.pad.speed_mps"),
+    "wrong type": ('[run]\ntick_hz = "fast"\n', "run.tick_hz"),
+    "bad link": ('[link]\ntype = "carrier-pigeon"\n', "link.type"),
+    "bad backend": ('[cues]\ntype = "laser"\n', "cues.type"),
+    "nested": (
+        '[link]\ntype = "sim"\n[link.sim.pad]\nspeed_mps = -1.0\n',
+        "link.sim.pad.speed_mps",
+    ),
     "unknown table": ("[trainr]\nlr = 1\n", "trainr"),
     "not toml": ("[run\n", "<file>"),
 }
@@ -39,7 +42,9 @@ def test_bad_config_exits_nonzero_without_traceback(tmp_path: Path) -> None:
     path.write_text("[trainer]\nlr = -1.0\n")
     proc = subprocess.run(
         [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(path)],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert "[trainer.lr]" in proc.stderr and "> 0" in proc.stderr

@@ -35,7 +35,9 @@ live_status = false
 def _wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while not path.exists():
-        assert proc.poll() is None, f"daemon exited early: {proc.stdout.read() if proc.stdout else ''}"
+        assert proc.poll() is None, (
+            f"daemon exited early: {proc.stdout.read() if proc.stdout else ''}"
+        )
         assert time.monotonic() < deadline, f"{path} never appeared"
         time.sleep(0.05)
 
@@ -45,8 +47,19 @@ def test_kill9_mid_episode_loses_at_most_one_second(tmp_path: Path) -> None:
     cfg.write_text(CONFIG)
     run = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg), "--data-dir", str(run)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "aerolearn.cli",
+            "run",
+            "--config",
+            str(cfg),
+            "--data-dir",
+            str(run),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     try:
@@ -89,8 +102,19 @@ def test_sigterm_saves_the_open_episode_and_exits(tmp_path: Path) -> None:
     cfg.write_text(CONFIG)
     run = tmp_path / "run"
     with subprocess.Popen(
-        [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg), "--data-dir", str(run)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "aerolearn.cli",
+            "run",
+            "--config",
+            str(cfg),
+            "--data-dir",
+            str(run),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     ) as proc:
         first = run / "dataset" / "data" / "episode_000000.parquet"
         _wait_for(first, proc, timeout_s=60.0)

@@ -71,7 +71,9 @@ def test_uncertainty_column_matches_the_ticks(experiment: Path) -> None:
         eps = [r for r in csv.DictReader(fh) if r["condition"] == "Rollout"]
     assert eps
     for e in eps:
-        t = pq.read_table(seed / "dataset" / "data" / f"episode_{int(e['episode_index']):06d}.parquet")
+        t = pq.read_table(
+            seed / "dataset" / "data" / f"episode_{int(e['episode_index']):06d}.parquet"
+        )
         u = np.asarray(t.column("policy.uncertainty").to_numpy(zero_copy_only=False), float)
         src = np.asarray(t.column("source").to_numpy())
         u = u[(src != int(Source.HUMAN)) & np.isfinite(u)]

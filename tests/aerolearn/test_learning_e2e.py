@@ -18,7 +18,9 @@ from aerolearn.settings import AppConfig, load_settings
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[AppConfig, Path, dict[str, PhaseResult]]:
+def session(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[AppConfig, Path, dict[str, PhaseResult]]:
     root = tmp_path_factory.mktemp("session")
     cfg = load_settings("configs/sitl.toml")
     cfg = replace(cfg, session=replace(cfg.session, live_status=False))
@@ -55,6 +57,8 @@ def test_interventions_happen_and_do_not_make_landing_worse(session) -> None:  #
     assert len(inter.trainings) >= 1 and all("live" in t for t in inter.trainings)
     assert _mean_r_cm(by["rai"]) <= _mean_r_cm(by["rollout"])
     before, after = (summarise(by[k]).mean_uncertainty for k in ("rollout", "rai"))
-    assert 0.0 < before and 0.0 < after  # the factor is a finding (README), not asserted
-    print(f"rollout r {_mean_r_cm(by['rollout']):.1f} cm → R.A.I. {_mean_r_cm(by['rai']):.1f} cm;"
-          f" uncertainty {before:.5f} → {after:.5f} ({before / after:.2f}×)")
+    assert before > 0.0 and after > 0.0  # the factor is a finding (README), not asserted
+    print(
+        f"rollout r {_mean_r_cm(by['rollout']):.1f} cm → R.A.I. {_mean_r_cm(by['rai']):.1f} cm;"
+        f" uncertainty {before:.5f} → {after:.5f} ({before / after:.2f}×)"
+    )

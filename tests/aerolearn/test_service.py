@@ -22,18 +22,24 @@ def _cfg(tmp_path: Path, max_episode_s: float = 6.0) -> AppConfig:
     return replace(cfg, link=link, run=replace(cfg.run, data_dir=str(tmp_path)))
 
 
-async def test_gamepad_lost_under_human_authority_holds_and_never_hands_over(tmp_path: Path) -> None:
+async def test_gamepad_lost_under_human_authority_holds_and_never_hands_over(
+    tmp_path: Path,
+) -> None:
     """Human takes over at t=1 s, the pad vanishes at t=2 s: hold + alert to the end, never
     a silent hand-over to the automatic controller."""
     live = GamepadState(t_s=0.0, forward=0.6, trigger=True)
-    script = [(0.0, GamepadState(t_s=0.0)), (1.0, live),
-              (2.0, GamepadState(t_s=0.0, connected=False))]
+    script = [
+        (0.0, GamepadState(t_s=0.0)),
+        (1.0, live),
+        (2.0, GamepadState(t_s=0.0, connected=False)),
+    ]
     pad = ScriptedGamepad(script=script)
     samples = []
     async with open_daemon(_cfg(tmp_path), gamepad=pad) as d:
         d.on_tick = lambda daemon, s: samples.append((s, daemon.cue))
-        spec = EpisodeSpec(EpisodeKind.AUTONOMOUS, START, seed=1, phase="t",
-                           pad=PadConfig(), controller="pid")
+        spec = EpisodeSpec(
+            EpisodeKind.AUTONOMOUS, START, seed=1, phase="t", pad=PadConfig(), controller="pid"
+        )
         stats = await d.run(lambda dd: dd.fly_episode(spec))
     assert stats.outcome is not None
     before = [s for s, _ in samples if s.t_s < 1.0]
@@ -55,8 +61,9 @@ async def test_stale_pad_estimate_holds(tmp_path: Path) -> None:
     samples = []
     async with open_daemon(cfg) as d:
         d.on_tick = lambda daemon, s: samples.append((s, daemon.cue))
-        spec = EpisodeSpec(EpisodeKind.AUTONOMOUS, START, seed=1, phase="t",
-                           pad=PadConfig(), controller="pid")
+        spec = EpisodeSpec(
+            EpisodeKind.AUTONOMOUS, START, seed=1, phase="t", pad=PadConfig(), controller="pid"
+        )
         await d.run(lambda dd: dd.fly_episode(spec))
     assert samples
     assert all(s.source == Source.FAILSAFE for s, _ in samples)
