@@ -347,6 +347,18 @@ class ReplayBuffer:
             return empty, np.empty((0, ACTION_DIM), np.float32)
         return np.concatenate(xs), np.concatenate(ys)
 
+    def recent_states(self, kind: EpisodeKind, n: int) -> np.ndarray:
+        """The last ``n`` finite states of ``kind`` episodes that the human did not fly
+        (what the policy saw on its own) — e.g. to re-place cue thresholds."""
+        parts = []
+        for chunk, rows in self._filled():
+            mask = (chunk.kind[:rows] == int(kind)) & (chunk.source[:rows] != Source.HUMAN)
+            x = chunk.state[:rows][mask]
+            parts.append(x[np.isfinite(x).all(axis=1)])
+        if not parts:
+            return np.empty((0, self._state_dim), np.float32)
+        return np.concatenate(parts)[-n:] if n > 0 else np.empty((0, self._state_dim), np.float32)
+
     def _filled(self) -> Iterable[tuple[SampleColumns, int]]:
         for i, chunk in enumerate(self._chunks):
             n = min(self._chunk_rows, self._n - i * self._chunk_rows)

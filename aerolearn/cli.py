@@ -101,6 +101,8 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.cmd == "dataset":
         from aerolearn.dataset_info import dataset_info
 
+        if not (Path(args.dataset) / "data").is_dir():
+            raise AerolearnError(f"{args.dataset} is not a dataset folder (no data/ inside)")
         print(dataset_info(Path(args.dataset)))
         return 0
     if args.cmd == "sitl":

@@ -89,6 +89,11 @@ def load_buffer(root: Path, state_dim: int) -> ReplayBuffer:
         raise AerolearnError(f"{root} is not a dataset folder (no data/ inside)")
     buffer = ReplayBuffer(state_dim)
     for cols in load_dataset(root):
+        if cols.state_dim != state_dim:
+            raise AerolearnError(
+                f"{root} holds states of width {cols.state_dim}, the configuration's features "
+                f"give {state_dim}: set [features] yaw_encoding to what the data was recorded "
+                "with (none: 3, raw: 4, sincos: 5)")
         buffer.load_episodes(cols)
     return buffer
 

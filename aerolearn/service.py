@@ -32,7 +32,13 @@ from aerolearn.arbiter import ArbiterInputs, ArbiterState, Decision, arbitrate
 from aerolearn.clock import Clock
 from aerolearn.control import LandingController
 from aerolearn.cues import CueSink
-from aerolearn.cues.levels import CueMemory, CueThresholds, calibrate, step_cue
+from aerolearn.cues.levels import (
+    CueMemory,
+    CueThresholds,
+    calibrate,
+    recalibrate_to_rate,
+    step_cue,
+)
 from aerolearn.envelope import apply_envelope
 from aerolearn.episode import (
     EpisodeSpec,
@@ -46,7 +52,7 @@ from aerolearn.episode import (
 )
 from aerolearn.gamepads import Gamepad
 from aerolearn.links.base import Link
-from aerolearn.policy_runtime import PolicyRuntime
+from aerolearn.policy_runtime import PolicyRuntime, TrainingReport
 from aerolearn.recorder import Recorder
 from aerolearn.settings import AppConfig
 from aerolearn.telemetry import Intake, Snapshot
@@ -244,6 +250,28 @@ class Daemon:
         limit = self.cfg.run.max_episode_wall_s
         async with asyncio.timeout(limit):
             await self._episode_done.wait()
+
+    async def train(self, epochs: int) -> TrainingReport:
+        """Fine-tune on every human sample so far (trainer task, off the loop); when the new
+        weights go live and ``[cue_levels] recalibrate = "every"``, re-place the cue
+        thresholds so the buzzer keeps its target rate on recent autonomous flight."""
+        report = await self.policy.train_now(self.recorder.buffer, epochs)
+        if report.accepted and self.cfg.cue_levels.recalibrate == "every":
+            await self.recalibrate_cues()
+        return report
+
+    async def recalibrate_cues(self) -> CueThresholds | None:
+        """Thresholds at the target buzzer rate over the current policy's uncertainty on the
+        most recent autonomous states (interventions shrink the uncertainty, so thresholds
+        fixed on the first policy would otherwise fall silent)."""
+        x = self.recorder.buffer.recent_states(EpisodeKind.AUTONOMOUS, 3000)
+        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        if len(u) < 2:
+            return None
+        lv = self.cfg.cue_levels
+        self.thresholds = recalibrate_to_rate(u, lv.target_buzzer_rate, self.thresholds.n_leds)
+        log.info("cue thresholds recalibrated: %s", self.thresholds)
+        return self.thresholds
 
     async def calibrate_cues(self) -> CueThresholds | None:
         """Cue thresholds from the policy's uncertainty on the demonstration states."""

@@ -132,11 +132,11 @@ async def run_phases(
                 progress(phase, i, stats)
             if phase.train_each_episode and phase.train_epochs and stats.human_ticks:
                 res.trainings.append(
-                    str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs))
+                    str(await d.train(phase.train_epochs))
                 )
         if phase.train_epochs and not phase.train_each_episode:
             res.trainings.append(
-                str(await d.policy.train_now(d.recorder.buffer, phase.train_epochs))
+                str(await d.train(phase.train_epochs))
             )
         if phase.calibrate_cues:
             await d.calibrate_cues()

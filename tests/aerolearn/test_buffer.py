@@ -124,3 +124,18 @@ def test_float_overflow_becomes_inf_without_warning() -> None:
     s = make_sample(0, 0)
     buf.append(dataclasses.replace(s, state=(1e39, 0.0, 0.0, 0.0)))
     assert np.isinf(buf.columns().state[0, 0])
+
+
+def test_recent_states_are_the_newest_autonomous_policy_ticks() -> None:
+    from aerolearn.buffer import ReplayBuffer
+    from aerolearn.types import EpisodeKind, Sample, Source
+
+    buf = ReplayBuffer(2)
+    for i in range(10):
+        src = Source.HUMAN if i % 3 == 0 else Source.POLICY
+        a = (0.0, 0.0, 0.0, 0.0)
+        buf.append(Sample(t_s=i, episode_index=0, frame_index=i, kind=EpisodeKind.AUTONOMOUS,
+                          source=src, state=(float(i), 0.0), action=a))
+    x = buf.recent_states(EpisodeKind.AUTONOMOUS, 3)
+    assert x[:, 0].tolist() == [5.0, 7.0, 8.0]  # ticks 0, 3, 6, 9 were flown by the human
+    assert len(buf.recent_states(EpisodeKind.DEMONSTRATION, 5)) == 0

@@ -57,3 +57,49 @@ def test_shipped_configs_load() -> None:
             continue
         cfg = load_settings(path)
         assert cfg.link is not None, path
+
+
+SMALL = """
+[session]
+demos = 2
+rollouts = 1
+intervention_episodes = 0
+final_rollouts = false
+live_status = false
+[trainer]
+initial_epochs = 3
+[policy]
+mc_samples = 200
+"""
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "aerolearn.cli", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_run_then_dataset_info_calibrate_and_offline_train(tmp_path: Path) -> None:
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    run = tmp_path / "run"
+    proc = _cli("run", "--config", str(cfg), "--data-dir", str(run))
+    assert proc.returncode == 0, proc.stderr
+    assert "rollout" in proc.stdout and "on pad" in proc.stdout
+
+    info = _cli("dataset", "info", str(run / "dataset"))
+    assert info.returncode == 0, info.stderr
+    assert "episodes: 3 (demonstration 2, autonomous 1" in info.stdout
+
+    cal = _cli("calibrate", str(run / "dataset"), "--policies", str(run / "policies"),
+               "--config", str(cfg))
+    assert cal.returncode == 0, cal.stderr
+    assert "led_thresholds = [" in cal.stdout and "buzzer_threshold = " in cal.stdout
+
+    out = tmp_path / "offline"
+    tr = _cli("train", str(run / "dataset"), "--out", str(out), "--config", str(cfg),
+              "--epochs", "2")
+    assert tr.returncode == 0, tr.stderr
+    assert (out / "v000001").is_dir() and "v1 live" in tr.stdout
+
+    bad = _cli("dataset", "info", str(tmp_path / "nowhere"))
+    assert bad.returncode == 2 and "not a dataset folder" in bad.stderr
