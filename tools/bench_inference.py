@@ -48,10 +48,11 @@ def _times_ms(fn: Callable[[], object], reps: int, warmup: int) -> np.ndarray:
 def _model() -> tuple[Model, tuple[float, ...]]:
     cfg = PolicyConfig()
     rng = np.random.default_rng(0)
-    x = rng.normal(size=(2000, 5)) * [2, 2, 0.7, 0.7, 1] + [0, 0, 0, 0, 2]
+    spec = FeatureSpec()  # the shipped default inputs
+    x = rng.normal(size=(2000, spec.n_inputs)) + 1.0
     y = rng.normal(size=(2000, 4)) * [0.5, 0.5, 0.3, 0.2]
-    model = Model(cfg, init_weights(cfg, 5, 4, seed=1), Normaliser.fit(x, y))
-    return model, state_vector((1.2, -0.4, 0.3), 0.7, 2.1, FeatureSpec())
+    model = Model(cfg, init_weights(cfg, spec.n_inputs, 4, seed=1), Normaliser.fit(x, y))
+    return model, state_vector((1.2, -0.4, 0.3), 0.7, 2.1, spec)
 
 
 def _torch_fns(model: Model, state: tuple[float, ...]) -> tuple[Callable[[], object], ...]:
