@@ -23,6 +23,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from aerolearn.features import FeatureSpec  # noqa: E402
 from aerolearn.policy import Model  # noqa: E402
 from aerolearn.trainer import BackgroundTrainer, TrainerConfig  # noqa: E402
 from aerolearn.training import fit, validate  # noqa: E402
@@ -71,7 +72,8 @@ async def _through_trainer(
     print(f"50 Hz ticker, no trainer (baseline): {len(idle)} ticks, lateness median "
           f"{np.median(idle):.2f} ms, p99 {np.percentile(idle, 99):.2f} ms, max {max(idle):.2f} ms")
     t0 = time.perf_counter()
-    async with BackgroundTrainer(TrainerConfig(timeout_s=60.0, worker_nice=nice)) as tr:
+    cfg = TrainerConfig(timeout_s=60.0, worker_nice=nice)
+    async with BackgroundTrainer(cfg, features=FeatureSpec("sincos")) as tr:  # _data's width
         print(f"worker spawn + warm-up: {time.perf_counter() - t0:.2f} s (once, at daemon start)")
         walls, fits, late = [], [], []
         for i in range(runs):
