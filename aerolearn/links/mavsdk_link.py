@@ -3,7 +3,9 @@
 ``mavsdk`` is imported here and nowhere else. MAVSDK 4 runs in-process (no
 mavsdk_server); its asyncio wrappers offload blocking calls to executor threads and feed
 subscriptions through ``call_soon_threadsafe``, so nothing here blocks the event loop.
-Every call to the vehicle is bounded by ``command_timeout_s`` (or the step's own timeout).
+Every call to the vehicle is bounded by ``command_timeout_s`` (or the step's own timeout);
+arm, disarm, offboard start, land and parameter sets are sent again (``command_retries``)
+when MAVSDK reports TIMEOUT — on a lossy radio all of MAVSDK's own resends can be lost.
 
 Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health) →
 :meth:`run` as a long-lived task (telemetry subscriptions + setpoint streaming) →
@@ -72,6 +74,7 @@ class MavsdkLinkConfig:
     retry_delay_s: float = 1.0
     health_timeout_s: float = 15.0
     command_timeout_s: float = 5.0
+    command_retries: int = 2
     start: Literal["auto", "takeoff", "attach"] = "auto"
     takeoff_timeout_s: float = 30.0
     fly_to_start: bool = True
@@ -92,6 +95,7 @@ class MavsdkLinkConfig:
                     "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s"):
             check_positive(key, getattr(self, key))
         check_range("retries", self.retries, 0, 100)
+        check_range("command_retries", self.command_retries, 0, 10)
         check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)
         check_range("setpoint_rate_hz", self.setpoint_rate_hz, 2.5, 200.0)
         check_choice("start", self.start, ("auto", "takeoff", "attach"))
@@ -144,6 +148,7 @@ class MavsdkLink:
         self.failed_setpoints = 0
         self.stale_setpoints = 0
         self.dropped_targets = 0
+        self.retried_commands = 0
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -354,9 +359,10 @@ class MavsdkLink:
             raise LinkError(self.name, "start = 'takeoff' but the vehicle is already flying")
         act = self._p["action"]
         if start is not None:
-            await self._bounded(act.set_takeoff_altitude(start.altitude_m), "set_takeoff_alt")
+            await self._command(lambda: act.set_takeoff_altitude(start.altitude_m),
+                                "set_takeoff_alt")
         target_m = await self._bounded(act.get_takeoff_altitude(), "get_takeoff_altitude")
-        await self._bounded(act.arm(), "arm")
+        await self._command(act.arm, "arm")
         await self._bounded(act.takeoff(), "takeoff")
         await self._wait_for(lambda: self.in_air
                              and -self._pos[2] >= target_m - 0.15,
@@ -366,9 +372,19 @@ class MavsdkLink:
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
 
         off = self._p["offboard"]
-        await self._bounded(off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)),
-                            "initial setpoint")
-        await self._bounded(off.start(), "offboard start")
+        zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
+        for attempt in range(2):
+            # PX4 refuses offboard unless setpoints are already streaming: give MAVSDK's
+            # 20 Hz re-send a few periods to deliver one before asking for the mode.
+            await self._bounded(off.set_velocity_body(zero), "initial setpoint")
+            await asyncio.sleep(0.15)
+            try:
+                await self._command(off.start, "offboard start")
+                return
+            except LinkError:
+                if attempt:
+                    raise
+                self.retried_commands += 1
 
     async def _fly_to(self, start: StartPose) -> None:
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityBodyYawspeed
@@ -395,11 +411,11 @@ class MavsdkLink:
         self._streaming = False
         act = self._p["action"]
         if self.in_air:
-            await self._bounded(act.land(), "land")
+            await self._command(act.land, "land")
             await self._wait_for(lambda: self._landed_state == 1, self.cfg.land_timeout_s,
                                  "did not land")
         if self.cfg.disarm_at_end and self._armed:
-            await self._bounded(act.disarm(), "disarm")
+            await self._command(act.disarm, "disarm")
             await self._wait_for(lambda: not self._armed, self.cfg.command_timeout_s,
                                  "telemetry still armed after disarm")
         return None
@@ -426,6 +442,19 @@ class MavsdkLink:
         except MavsdkError as exc:
             raise LinkError(self.name, f"{what}: {exc}") from exc
 
+    async def _command(self, make: Callable[[], Awaitable[T]], what: str) -> T:
+        """An idempotent command (arm, disarm, mode, parameter), sent again up to
+        ``command_retries`` times when MAVSDK timed out waiting for its ACK — on a lossy
+        radio all of MAVSDK's own resends can be lost. A denial is final."""
+        for _ in range(self.cfg.command_retries):
+            try:
+                return await self._bounded(make(), what)
+            except LinkError as exc:
+                if not _mavsdk_timed_out(exc):
+                    raise
+                self.retried_commands += 1
+        return await self._bounded(make(), what)
+
     async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         try:
             async with asyncio.timeout(timeout_s):
@@ -433,6 +462,12 @@ class MavsdkLink:
                     await asyncio.sleep(0.02)
         except TimeoutError:
             raise LinkError(self.name, f"{what} within {timeout_s} s") from None
+
+
+def _mavsdk_timed_out(exc: BaseException) -> bool:
+    """True if ``exc`` wraps a MAVSDK result TIMEOUT (no ACK after MAVSDK's resends)."""
+    result = getattr(exc.__cause__, "result", None)
+    return getattr(result, "name", "") == "TIMEOUT"
 
 
 async def _consume(gen: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]) -> None:

@@ -88,6 +88,7 @@ class RosflightLinkConfig:
     start_timeout_s: float = 30.0
     land_speed_mps: float = 0.3
     landed_altitude_m: float = 0.17
+    landed_speed_mps: float = 0.05  # ... and |vertical speed| below this (no longer sinking)
     land_timeout_s: float = 60.0
     disarm_timeout_s: float = 10.0
 
@@ -99,7 +100,7 @@ class RosflightLinkConfig:
         for key in ("connect_timeout_s", "state_timeout_s", "max_dt_s", "setpoint_timeout_s",
                     "start_gain_per_s",
                     "start_speed_mps", "start_tolerance_m", "start_timeout_s",
-                    "land_speed_mps", "landed_altitude_m", "land_timeout_s",
+                    "land_speed_mps", "landed_altitude_m", "landed_speed_mps", "land_timeout_s",
                     "disarm_timeout_s"):
             check_positive(key, getattr(self, key))
         check_choice("altitude_source", self.altitude_source, ("range", "mocap"))
@@ -236,7 +237,8 @@ class RosflightLink:
                 self.clock.now() - self._range[0] <= self.cfg.state_timeout_s:
             alt = self._range[1]
         armed = bool(self.status.armed) if self.status is not None else False
-        landed = alt <= self.cfg.landed_altitude_m and abs(lp.vel_ned_mps[2]) < 0.2
+        landed = alt <= self.cfg.landed_altitude_m and \
+            abs(lp.vel_ned_mps[2]) < self.cfg.landed_speed_mps
         return VehicleState(lp.t_s, lp.pos_ned_m, lp.vel_ned_mps, self._att[2], alt,
                             armed=armed, landed=landed, accel_up_mps2=self._accel_up)
 
