@@ -100,6 +100,7 @@ class Daemon:
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
         self._failsafe = asyncio.Event()
+        self.failsafe_requests_s: list[float] = []  # daemon-clock times of hold/land requests
         self._nan_state = (math.nan,) * cfg.features.n_inputs
         self._last_snapshot: Snapshot | None = None
         self._episode_t0_s = 0.0
@@ -387,6 +388,7 @@ class Daemon:
         while True:
             await self._failsafe.wait()
             log.warning("failsafe: asking the flight stack to hold/land")
+            self.failsafe_requests_s.append(self.clock.now())
             try:
                 async with asyncio.timeout(5.0):
                     await self.link.hold()

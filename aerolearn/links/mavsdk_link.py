@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
@@ -61,6 +62,8 @@ from aerolearn.types import (
 
 T = TypeVar("T")
 GRAVITY_MPS2 = 9.80665
+
+log = logging.getLogger("aerolearn.links.mavsdk")
 
 
 @dataclass(frozen=True)
@@ -87,12 +90,14 @@ class MavsdkLinkConfig:
     distance_sensor_timeout_s: float = 0.5
     land_timeout_s: float = 60.0
     disarm_at_end: bool = True
+    link_lost_s: float = 1.0  # no telemetry this long: the link counts as lost
 
     def __post_init__(self) -> None:
         _check_url(self.url, self.allow_remote)
         for key in ("connect_timeout_s", "health_timeout_s", "command_timeout_s",
                     "takeoff_timeout_s", "start_tolerance_m", "start_timeout_s",
-                    "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s"):
+                    "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s",
+                    "link_lost_s"):
             check_positive(key, getattr(self, key))
         check_range("retries", self.retries, 0, 100)
         check_range("command_retries", self.command_retries, 0, 10)
@@ -149,6 +154,7 @@ class MavsdkLink:
         self.stale_setpoints = 0
         self.dropped_targets = 0
         self.retried_commands = 0
+        self.holds_skipped = 0
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -421,12 +427,22 @@ class MavsdkLink:
         return None
 
     async def hold(self) -> None:
-        """Stop offboard (PX4 falls back to Hold); if that fails, command Hold directly."""
+        """Stop offboard (PX4 falls back to Hold); if that fails, command Hold directly.
+
+        With no telemetry for ``link_lost_s`` the radio is gone: nothing is sent (the
+        vehicle's own offboard-loss failsafe takes over), because MAVSDK's blocking calls
+        on a dead link never return and would pin executor threads for good."""
         self._streaming = False
         self._setpoint = HOLD
+        if self._t_pos is None or self.clock.now() - self._t_pos > self.cfg.link_lost_s:
+            self.holds_skipped += 1
+            log.warning("%s: link lost; leaving the hold to the vehicle's failsafe", self.name)
+            return
         try:
             await self._bounded(self._p["offboard"].stop(), "offboard stop")
-        except LinkError:
+        except LinkError as exc:
+            if "no answer" in str(exc):
+                raise  # timed out: the link is dead, do not queue another blocking call
             await self._bounded(self._p["action"].hold(), "hold")
 
     # -- helpers ------------------------------------------------------------------------

@@ -27,6 +27,7 @@ policy from ``policies/`` and recovers the demonstrations from ``dataset/``).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import copy
 import math
 import shutil
@@ -353,3 +354,53 @@ async def test_mavsdk_link_resends_a_command_only_after_a_timeout() -> None:
     with pytest.raises(LinkError, match="TIMEOUT"):
         await link._command(start, "offboard start")
     assert len(results) == 1  # 1 + command_retries attempts
+
+
+async def test_mavsdk_link_cut_under_the_daemon_holds_then_fails_safe(
+        free_port: Any, run_vehicle: Any, fault_proxy: Any, policy_dir: Path,
+        report: Any) -> None:
+    """The radio dies mid-episode: within ``telemetry.stale_s`` the daemon stops trusting
+    the policy (HOLD samples, loud cue), after ``land_s`` it asks the flight stack to hold;
+    the vehicle, no longer receiving setpoints, enters its offboard-loss failsafe after
+    COM_OF_LOSS_T (1 s vehicle time)."""
+    port = free_port()
+    proxy = await fault_proxy(port, seed=15)
+    cfg = daemon_cfg("sitl-mavlink.toml", policy_dir, url=f"udpin://127.0.0.1:{port}")
+    start = _near(DEMOS[3], 0.2, 0.2)
+    vehicle = mavlink_vehicle(proxy.front_port, start, cfg, speed=1.0)
+    pad = sim_pilot(cfg, vehicle.sim, seed=16)
+    cues: list[tuple[float, bool]] = []
+    t_cut: list[float] = []
+
+    async def session(dd: Daemon) -> None:
+        dd.on_tick = lambda daemon, s: cues.append((s.t_s, daemon.cue.alert))
+        flight = asyncio.create_task(dd.fly_episode(spec(EpisodeKind.AUTONOMOUS, start, 17)))
+        try:
+            async with asyncio.timeout(30):
+                while not cues or cues[-1][0] < 2.5 + cues[0][0]:
+                    await asyncio.sleep(0.05)
+            proxy.cut = True
+            t_cut.append(dd.clock.now())
+            await asyncio.sleep(3.0)
+        finally:
+            flight.cancel()
+            with contextlib.suppress(asyncio.CancelledError, LinkError):
+                await flight
+
+    async with run_vehicle(vehicle), open_daemon(cfg, policy_dir, gamepad=pad) as d:
+        await d.run(session)
+    (cut,) = t_cut
+    cols = d.recorder.buffer.episode_arrays(d.recorder.buffer.episodes()[-1].episode_index)
+    before = cols.source[cols.t_s < cut]
+    after = cols.t_s >= cut + cfg.telemetry.stale_s + 0.1
+    assert np.mean(before == int(Source.POLICY)) > 0.8
+    assert after.any() and np.all(cols.source[after] == int(Source.FAILSAFE))
+    assert np.all(cols.action[after] == 0.0)
+    assert all(alert for t, alert in cues if t >= cut + cfg.telemetry.stale_s + 0.1)
+    requests = [t - cut for t in d.failsafe_requests_s if t >= cut]
+    assert requests and requests[0] <= cfg.telemetry.land_s + 0.2
+    fs = next(e for e in vehicle.events if e.kind == "failsafe")
+    age = float(fs.detail.split("age=")[1])
+    assert 1.0 < age <= 1.05
+    report("daemon/mavsdk cut: daemon hold request after cut s", requests[0])
+    report("daemon/mavsdk cut: vehicle failsafe setpoint age s", age)
