@@ -89,6 +89,7 @@ class RosflightLinkConfig:
     land_speed_mps: float = 0.3
     landed_altitude_m: float = 0.17
     landed_speed_mps: float = 0.05  # ... and |vertical speed| below this (no longer sinking)
+    landed_hold_s: float = 0.3  # ... for this long
     land_timeout_s: float = 60.0
     disarm_timeout_s: float = 10.0
 
@@ -100,7 +101,8 @@ class RosflightLinkConfig:
         for key in ("connect_timeout_s", "state_timeout_s", "max_dt_s", "setpoint_timeout_s",
                     "start_gain_per_s",
                     "start_speed_mps", "start_tolerance_m", "start_timeout_s",
-                    "land_speed_mps", "landed_altitude_m", "landed_speed_mps", "land_timeout_s",
+                    "land_speed_mps", "landed_altitude_m", "landed_speed_mps", "landed_hold_s",
+                    "land_timeout_s",
                     "disarm_timeout_s"):
             check_positive(key, getattr(self, key))
         check_choice("altitude_source", self.altitude_source, ("range", "mocap"))
@@ -133,6 +135,7 @@ class RosflightLink:
         self._t_att = -math.inf
         self._t_board: float | None = None  # board time of the last control step
         self._range: tuple[float, float] | None = None  # (t_s, m)
+        self._resting_since: float | None = None  # link time the vehicle came to rest low
         self._accel_up = 0.0
         self._t_heartbeat = -math.inf
         self.status: Any = None  # last ROSFLIGHT_STATUS
@@ -237,8 +240,15 @@ class RosflightLink:
                 self.clock.now() - self._range[0] <= self.cfg.state_timeout_s:
             alt = self._range[1]
         armed = bool(self.status.armed) if self.status is not None else False
-        landed = alt <= self.cfg.landed_altitude_m and \
+        resting = alt <= self.cfg.landed_altitude_m and \
             abs(lp.vel_ned_mps[2]) < self.cfg.landed_speed_mps
+        # like a flight stack's land detector: resting low and still for landed_hold_s, so a
+        # slow final descent that pauses a few cm above the pad does not count as landed
+        if not resting:
+            self._resting_since = None
+        elif self._resting_since is None:
+            self._resting_since = lp.t_s
+        landed = resting and lp.t_s - self._resting_since >= self.cfg.landed_hold_s
         return VehicleState(lp.t_s, lp.pos_ned_m, lp.vel_ned_mps, self._att[2], alt,
                             armed=armed, landed=landed, accel_up_mps2=self._accel_up)
 
@@ -301,9 +311,15 @@ class RosflightLink:
                 return s is not None and s.landed
 
             await self._wait_for(landed, c.land_timeout_s, "did not land")
+        descend = VelocityCommand(0.0, 0.0, c.land_speed_mps, 0.0)
+
+        def disarmed() -> bool:
+            if self._active:  # keep pressing down until the pilot disarms: if the vehicle
+                self.send(descend)  # was not quite down, it touches down now instead of hovering
+            return self.status is not None and not self.status.armed
+
+        await self._wait_for(disarmed, c.disarm_timeout_s, "not disarmed by the pilot")
         self._active = False
-        await self._wait_for(lambda: self.status is not None and not self.status.armed,
-                             c.disarm_timeout_s, "not disarmed by the pilot")
         return None
 
     async def hold(self) -> None:

@@ -42,26 +42,21 @@ def _wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float) -> None
         time.sleep(0.05)
 
 
-def test_kill9_mid_episode_loses_at_most_one_second(tmp_path: Path) -> None:
+def _start_daemon(tmp_path: Path, run: Path) -> subprocess.Popen[str]:
+    """``aerolearn run`` in real-time pacing (CONFIG) in a child process, output piped."""
     cfg = tmp_path / "rt.toml"
     cfg.write_text(CONFIG)
-    run = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "aerolearn.cli",
-            "run",
-            "--config",
-            str(cfg),
-            "--data-dir",
-            str(run),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+    return subprocess.Popen(
+        [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg),
+         "--data-dir", str(run)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+def test_kill9_mid_episode_loses_at_most_one_second(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    proc = _start_daemon(tmp_path, run)
     try:
         assert proc.stdout is not None
         origin = None
@@ -98,24 +93,8 @@ def test_kill9_mid_episode_loses_at_most_one_second(tmp_path: Path) -> None:
 
 
 def test_sigterm_saves_the_open_episode_and_exits(tmp_path: Path) -> None:
-    cfg = tmp_path / "rt.toml"
-    cfg.write_text(CONFIG)
     run = tmp_path / "run"
-    with subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "aerolearn.cli",
-            "run",
-            "--config",
-            str(cfg),
-            "--data-dir",
-            str(run),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    ) as proc:
+    with _start_daemon(tmp_path, run) as proc:
         first = run / "dataset" / "data" / "episode_000000.parquet"
         _wait_for(first, proc, timeout_s=60.0)
         time.sleep(1.0)
