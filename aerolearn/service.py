@@ -110,7 +110,7 @@ class Daemon:
         self._stop = asyncio.Event()
         self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
-        self.timing: list[tuple[float, float]] | None = None  # (lateness, latency) per tick
+        self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
 
     # -- lifecycle ------------------------------------------------------------------------
     async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
@@ -298,11 +298,11 @@ class Daemon:
                 continue
             if self.timing is None:
                 await self._tick(self._next_tick_s)
-            else:
-                wake = time.perf_counter()
+            else:  # benchmarks: lateness, wall latency, CPU time of this thread
+                wake, cpu = time.perf_counter(), time.thread_time()
                 late_s = self.clock.now() - self._next_tick_s
                 await self._tick(self._next_tick_s)
-                self.timing.append((late_s, time.perf_counter() - wake))
+                self.timing.append((late_s, time.perf_counter() - wake, time.thread_time() - cpu))
             self._next_tick_s += self.dt_s
             behind = self.clock.now() - self._next_tick_s
             if behind > self.dt_s:  # real time only: skip what cannot be caught up, count it

@@ -96,8 +96,9 @@ async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None) -> dict[st
     trainings = await trainer if trainer is not None else 0
     arr = np.asarray(d.timing)
     d.timing = None
-    late_ms, lat_ms = 1e3 * arr[:, 0], 1e3 * arr[:, 1]
+    late_ms, lat_ms, cpu_ms = 1e3 * arr[:, 0], 1e3 * arr[:, 1], 1e3 * arr[:, 2]
     return {
+        "cpu_p50": float(np.percentile(cpu_ms, 50)), "cpu_p99": float(np.percentile(cpu_ms, 99)),
         "wall_s": time.monotonic() - t0,
         "ticks": len(arr),
         "episodes": episodes,
@@ -116,9 +117,21 @@ def _print(name: str, r: dict[str, float]) -> None:
         f"{name:>8s}: {r['wall_s']:6.1f} s, {r['ticks']:6.0f} ticks, "
         f"{r['episodes']:3.0f} episodes, "
         f"{r['trainings']:3.0f} trainings | latency p50 {r['lat_p50']:.3f} p99 {r['lat_p99']:.3f} "
-        f"max {r['lat_max']:.2f} ms | lateness p99 {r['late_p99']:.2f} max {r['late_max']:.2f} ms"
+        f"max {r['lat_max']:.2f} ms | CPU p50 {r['cpu_p50']:.3f} p99 {r['cpu_p99']:.3f} ms | "
+        f"lateness p99 {r['late_p99']:.2f} max {r['late_max']:.2f} ms"
         f" | missed ticks {r['missed']:.0f}"
     )
+
+
+async def _jitter(seconds: float) -> tuple[float, float]:
+    """Anchor: how late a bare 50 Hz asyncio sleep wakes on this machine (p50, p99 ms)."""
+    loop, late = asyncio.get_running_loop(), []
+    t = loop.time() + 0.02
+    while len(late) < seconds * 50:
+        await asyncio.sleep(max(0.0, t - loop.time()))
+        late.append(1e3 * (loop.time() - t))
+        t += 0.02
+    return float(np.percentile(late, 50)), float(np.percentile(late, 99))
 
 
 def main() -> int:
@@ -159,6 +172,9 @@ def main() -> int:
                 return res
 
         anchor, loaded = asyncio.run(go())
+    j50, j99 = asyncio.run(_jitter(10.0))
+    print(f"machine anchor: a bare 50 Hz asyncio sleep wakes late by p50 {j50:.2f} ms, "
+          f"p99 {j99:.2f} ms (scheduling jitter of this machine, no work at all)")
     _print("anchor", anchor)
     _print("loaded", loaded)
     print(
