@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import shutil
 import sys
 import time
@@ -122,7 +123,7 @@ async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> 
     rt = PolicyRuntime(cfg, out)
     await rt.start()
     try:
-        task = __import__("asyncio").create_task(rt.run())
+        task = asyncio.create_task(rt.run())
         n = epochs if epochs is not None else cfg.trainer.initial_epochs
         print(
             f"training {n} epochs on {buffer.human_count} human samples from {dataset} …",

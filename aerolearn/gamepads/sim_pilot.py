@@ -10,6 +10,7 @@ off the sticks: pure policy rollouts for measurement).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Literal
 
 from aerolearn.types import CueState, GamepadState
@@ -53,16 +54,7 @@ class SimPilotGamepad:
     def read(self, now_s: float) -> GamepadState:
         if self.mode == "off":
             return GamepadState(t_s=now_s)
-        pad = self.pilot.update(self._truth(), self._cue())
-        return GamepadState(
-            t_s=now_s,
-            forward=pad.forward,
-            right=pad.right,
-            up=pad.up,
-            yaw=pad.yaw,
-            trigger=pad.trigger,
-            connected=pad.connected,
-        )
+        return replace(self.pilot.update(self._truth(), self._cue()), t_s=now_s)
 
     def close(self) -> None:
         return None

@@ -244,11 +244,11 @@ class RosflightLink:
             abs(lp.vel_ned_mps[2]) < self.cfg.landed_speed_mps
         # like a flight stack's land detector: resting low and still for landed_hold_s, so a
         # slow final descent that pauses a few cm above the pad does not count as landed
-        if not resting:
-            self._resting_since = None
-        elif self._resting_since is None:
-            self._resting_since = lp.t_s
-        landed = resting and lp.t_s - self._resting_since >= self.cfg.landed_hold_s
+        since = self._resting_since if resting else None
+        if resting and since is None:
+            since = lp.t_s
+        self._resting_since = since
+        landed = since is not None and lp.t_s - since >= self.cfg.landed_hold_s
         return VehicleState(lp.t_s, lp.pos_ned_m, lp.vel_ned_mps, self._att[2], alt,
                             armed=armed, landed=landed, accel_up_mps2=self._accel_up)
 

@@ -12,7 +12,7 @@ Two pacings, one code path:
 from __future__ import annotations
 
 import asyncio
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from aerolearn.clock import Clock, LockstepClock
@@ -103,7 +103,7 @@ class SimLink:
         if not self._active and self.sim.outcome is None:
             return None
         v = self.sim.vehicle_state()
-        return _shift(v, self._t_offset_s)
+        return replace(v, t_s=v.t_s + self._t_offset_s)
 
     def latest_target(self) -> TargetState | None:
         tgt = self.sim.target_state()
@@ -157,16 +157,3 @@ class SimLink:
                 self.sim.set_velocity_setpoint(self._setpoint)
                 self.sim.step(step)
                 self.steps += 1
-
-
-def _shift(v: VehicleState, dt_s: float) -> VehicleState:
-    return VehicleState(
-        t_s=v.t_s + dt_s,
-        pos_ned_m=v.pos_ned_m,
-        vel_ned_mps=v.vel_ned_mps,
-        yaw_rad=v.yaw_rad,
-        altitude_m=v.altitude_m,
-        armed=v.armed,
-        landed=v.landed,
-        accel_up_mps2=v.accel_up_mps2,
-    )
