@@ -151,6 +151,13 @@ def check_increasing(key: str, values: tuple[float, ...]) -> None:
         raise ConfigError(key, f"must be strictly increasing, got {list(values)}", value=values)
 
 
+def check_cpus(key: str, cpus: tuple[int, ...]) -> None:
+    """Raise ConfigError unless ``cpus`` are distinct CPU numbers (empty is allowed)."""
+    if any(c < 0 or c > 1023 for c in cpus) or len(set(cpus)) != len(cpus):
+        raise ConfigError(key, f"needs distinct CPU numbers 0–1023, got {list(cpus)}",
+                          value=cpus)
+
+
 def load_backend(spec: str) -> Any:
     """Import ``"package.module:Attr"`` and return ``Attr`` — how every registry (links,
     gamepads, cue sinks) names its backends, so hardware packages load only when chosen."""

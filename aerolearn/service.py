@@ -53,6 +53,13 @@ from aerolearn.episode import (
 from aerolearn.gamepads import Gamepad
 from aerolearn.links.base import Link
 from aerolearn.policy_runtime import PolicyRuntime, TrainingReport
+from aerolearn.realtime import (
+    freeze_heap,
+    restore_normal_scheduling,
+    set_cpus,
+    set_priority,
+    thaw_heap,
+)
 from aerolearn.recorder import Recorder
 from aerolearn.settings import AppConfig
 from aerolearn.telemetry import Intake, Snapshot
@@ -123,6 +130,7 @@ class Daemon:
         """
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
+        self._enter_realtime()
         self.gamepad.start()
         try:
             async with asyncio.TaskGroup() as tg:
@@ -146,6 +154,10 @@ class Daemon:
         finally:
             await self._cleanup()
             self._remove_signals(loop)
+            if self.cfg.run.realtime_priority:
+                restore_normal_scheduling()
+            if self.cfg.run.gc_freeze:
+                thaw_heap()
 
     async def _session_until_stop(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
         sess = asyncio.ensure_future(session(self))
@@ -163,6 +175,14 @@ class Daemon:
                     f.cancel()
                     with contextlib.suppress(asyncio.CancelledError):
                         await f
+
+    def _enter_realtime(self) -> None:
+        """Priority and CPU placement of the loop, then a frozen heap (aerolearn.realtime)."""
+        r = self.cfg.run
+        if r.realtime_priority or r.cpus:
+            log.info("real time: %s, %s", set_priority(r.realtime_priority), set_cpus(r.cpus))
+        if r.gc_freeze:
+            freeze_heap()
 
     @property
     def phase(self) -> str:
@@ -224,6 +244,8 @@ class Daemon:
         self._episode_done.clear()
         self._last_snapshot = None
         self._episode_t0_s = self.clock.now()
+        if self.cfg.run.gc_freeze:  # between flights: no full collection during this one
+            freeze_heap()
         self._next_tick_s = self.clock.now()
         stats = self._episode
         self._active.set()

@@ -15,6 +15,7 @@ from typing import Any
 from aerolearn.arbiter import ArbiterConfig
 from aerolearn.config import (
     check_choice,
+    check_cpus,
     check_positive,
     check_range,
     from_mapping,
@@ -62,9 +63,14 @@ class RunConfig:
     torch_threads: int = 1
     pad_size_m: float = 1.0  # for the daemon's own outcome estimate on real links
     base_square_m: float = 0.5
+    realtime_priority: int = 0  # 1–99: SCHED_FIFO for the event loop (aerolearn.realtime)
+    cpus: tuple[int, ...] = ()  # pin the daemon to these CPUs (empty: all)
+    gc_freeze: bool = True  # freeze the heap at start and between episodes
 
     def __post_init__(self) -> None:
         check_range("tick_hz", self.tick_hz, 5.0, 500.0)
+        check_range("realtime_priority", self.realtime_priority, 0, 99)
+        check_cpus("cpus", self.cpus)
         check_positive("inference_deadline_s", self.inference_deadline_s)
         check_positive("episode_setup_timeout_s", self.episode_setup_timeout_s)
         check_positive("max_episode_wall_s", self.max_episode_wall_s)

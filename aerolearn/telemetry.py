@@ -64,15 +64,23 @@ class AltitudeFilter:
         self.rejected = 0
         self.resets = 0
         self._reject_run = 0
+        self._last_dt = math.nan
+        self._last_fbq: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _matrices(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """F, B, Q for a step of ``dt`` with the measured acceleration as input."""
+        """F, B, Q for a step of ``dt`` with the measured acceleration as input (the last
+        step's are reused when ``dt`` repeats, as it does at a steady telemetry rate)."""
+        if dt == self._last_dt and self._last_fbq is not None:
+            return self._last_fbq
         h = 0.5 * dt * dt
         f = np.array([[1.0, dt, -h], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
         b = np.array([[h], [dt], [0.0]])
         g = np.array([[h], [dt], [0.0]])
         q = g @ g.T * self.cfg.accel_noise_mps2**2
         q[2, 2] += self.cfg.bias_walk_mps2_per_sqrt_s**2 * dt
+        for m in (f, b, q):
+            m.setflags(write=False)
+        self._last_dt, self._last_fbq = dt, (f, b, q)
         return f, b, q
 
     def reset(self, altitude_m: float) -> None:

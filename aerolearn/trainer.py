@@ -43,10 +43,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aerolearn.checkpoint import Checkpoint, DataSummary, TrainMetrics
-from aerolearn.config import check_positive, check_range
+from aerolearn.config import check_cpus, check_positive, check_range
 from aerolearn.errors import ConfigError, TrainerError
 from aerolearn.features import FeatureSpec
 from aerolearn.policy import Model, PolicyConfig
+from aerolearn.realtime import set_cpus
 from aerolearn.training import FitResult, Verdict, fit, validate
 
 _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -70,6 +71,7 @@ class TrainerConfig:
     timeout_s: float = 120.0  # one train() round trip
     start_timeout_s: float = 120.0  # worker spawn + warm-up
     worker_nice: int = 0  # added niceness of the worker (0 = same priority)
+    worker_cpus: tuple[int, ...] = ()  # pin the worker to these CPUs (empty: all)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -88,6 +90,7 @@ class TrainerConfig:
         check_positive("timeout_s", self.timeout_s)
         check_positive("start_timeout_s", self.start_timeout_s)
         check_range("worker_nice", self.worker_nice, 0, 19)
+        check_cpus("worker_cpus", self.worker_cpus)
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,13 +148,15 @@ def _warm_up() -> None:
     _run_job(_Job(x, np.tanh(x[:, :4]), None, PolicyConfig(), TrainerConfig(), 1, 0))
 
 
-def _worker_main(conn: Connection, nice: int) -> None:
+def _worker_main(conn: Connection, nice: int, cpus: tuple[int, ...] = ()) -> None:
     """Entry point of the worker process: warm up, then serve jobs until EOF or None."""
     import torch
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it ends us
     if nice:
         os.nice(nice)
+    if cpus:
+        set_cpus(cpus)
     torch.set_num_threads(1)
     _warm_up()
     conn.send(("ready", os.getpid()))
@@ -251,8 +256,8 @@ class BackgroundTrainer:
         ctx = multiprocessing.get_context("spawn")
         parent, child = ctx.Pipe(duplex=True)
         proc = ctx.Process(
-            target=_worker_main, args=(child, self.cfg.worker_nice), name="aerolearn-trainer",
-            daemon=True,
+            target=_worker_main, args=(child, self.cfg.worker_nice, self.cfg.worker_cpus),
+            name="aerolearn-trainer", daemon=True,
         )
         with _single_thread_env():
             proc.start()

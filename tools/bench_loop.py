@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -125,7 +127,7 @@ def _print(name: str, r: dict[str, float]) -> None:
 
 async def _jitter(seconds: float) -> tuple[float, float]:
     """Anchor: how late a bare 50 Hz asyncio sleep wakes on this machine (p50, p99 ms)."""
-    loop, late = asyncio.get_running_loop(), []
+    loop, late = asyncio.get_running_loop(), list[float]()
     t = loop.time() + 0.02
     while len(late) < seconds * 50:
         await asyncio.sleep(max(0.0, t - loop.time()))
@@ -134,11 +136,63 @@ async def _jitter(seconds: float) -> tuple[float, float]:
     return float(np.percentile(late, 50)), float(np.percentile(late, 99))
 
 
+def _fixed_work(target_s: float) -> Callable[[], None]:
+    """A deterministic numpy + Python workload calibrated (hot) to ``target_s``."""
+    a = np.random.default_rng(0).random((250, 130), dtype=np.float32)
+    b = np.random.default_rng(1).random((130, 72), dtype=np.float32)
+
+    def once() -> None:
+        np.tanh(a @ b)
+        sum(range(300))
+
+    t0 = time.perf_counter()
+    for _ in range(200):
+        once()
+    reps = max(1, round(target_s / ((time.perf_counter() - t0) / 200)))
+
+    def work() -> None:
+        for _ in range(reps):
+            once()
+
+    return work
+
+
+async def _work_anchor(seconds: float, work_s: float, dt_s: float = 0.02) -> dict[str, float]:
+    """Anchor in the same process: a fixed ``work_s`` of CPU per 50 Hz tick, paced and
+    counted like the daemon's tick. Whatever this shows (vCPU pauses, steal, timer
+    slack) is the machine's, not the daemon's."""
+    loop, work = asyncio.get_running_loop(), _fixed_work(work_s)
+    wall, cpu, missed = list[float](), list[float](), 0
+    t = loop.time() + dt_s
+    while len(wall) < seconds / dt_s:
+        await asyncio.sleep(max(0.0, t - loop.time()))
+        w0, c0 = time.perf_counter(), time.thread_time()
+        work()
+        wall.append(1e3 * (time.perf_counter() - w0))
+        cpu.append(1e3 * (time.thread_time() - c0))
+        t += dt_s
+        behind = loop.time() - t
+        if behind > dt_s:
+            missed += int(behind / dt_s)
+            t += int(behind / dt_s) * dt_s
+    return {
+        "wall_s": seconds, "ticks": len(wall), "missed": missed,
+        "lat_p50": float(np.percentile(wall, 50)), "lat_p99": float(np.percentile(wall, 99)),
+        "lat_max": float(np.max(wall)),
+        "cpu_p50": float(np.percentile(cpu, 50)), "cpu_p99": float(np.percentile(cpu, 99)),
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--anchor-s", type=float, default=30.0)
     ap.add_argument("--loaded-s", type=float, default=120.0)
     ap.add_argument("--config", default="configs/sitl.toml")
+    ap.add_argument("--priority", type=int, default=0,
+                    help="[run] realtime_priority for the daemon (SCHED_FIFO 1-99; 0 = off)")
+    ap.add_argument("--pin", action="store_true",
+                    help="daemon on CPU 0, trainer worker on CPU 1 ([run] cpus, "
+                         "[trainer] worker_cpus)")
     args = ap.parse_args()
     base = load_settings(args.config)
     base = replace(base, session=replace(base.session, live_status=False))
@@ -150,7 +204,9 @@ def main() -> int:
         rt = replace(
             base,
             link=replace(base.link, pacing="realtime"),
-            run=replace(base.run, inference_deadline_s=0.01),
+            run=replace(base.run, inference_deadline_s=0.01, realtime_priority=args.priority,
+                        cpus=(0,) if args.pin else ()),
+            trainer=replace(base.trainer, worker_cpus=(1,) if args.pin else ()),
         )
 
         async def go() -> tuple[dict[str, float], dict[str, float]]:
@@ -173,13 +229,21 @@ def main() -> int:
 
         anchor, loaded = asyncio.run(go())
     j50, j99 = asyncio.run(_jitter(10.0))
+    work = asyncio.run(_work_anchor(args.anchor_s, anchor["cpu_p50"] / 1e3))
     print(f"machine anchor: a bare 50 Hz asyncio sleep wakes late by p50 {j50:.2f} ms, "
           f"p99 {j99:.2f} ms (scheduling jitter of this machine, no work at all)")
+    _print("machine", {**work, "episodes": 0, "trainings": 0, "late_p99": j99,
+                       "late_max": math.nan})
+    print(f"  (machine: a fixed {anchor['cpu_p50']:.2f} ms of numpy + Python per 50 Hz tick in "
+          "this process, nothing else running: what this VM adds by itself)")
     _print("anchor", anchor)
     _print("loaded", loaded)
     print(
         f"ratio loaded/anchor: latency p99 {loaded['lat_p99'] / anchor['lat_p99']:.2f}×, "
-        f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×"
+        f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×; "
+        f"loaded/machine: p99 {loaded['lat_p99'] / work['lat_p99']:.2f}×, "
+        f"missed per minute {60 * loaded['missed'] / loaded['wall_s']:.1f} vs "
+        f"{60 * work['missed'] / work['wall_s']:.1f}"
     )
     print(
         "budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
