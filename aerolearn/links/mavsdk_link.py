@@ -36,7 +36,6 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -46,11 +45,8 @@ from typing import Any, Literal, TypeVar
 from aerolearn.clock import Clock
 from aerolearn.config import check_choice, check_positive, check_range
 from aerolearn.errors import ConfigError, LinkError
-from aerolearn.links.mavlink_target import (
-    LOOPBACK_HOSTS,
-    VehiclePose,
-    landing_target_to_heading,
-)
+from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
+from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 from aerolearn.types import (
     HOLD,
     LandingOutcome,
@@ -61,7 +57,6 @@ from aerolearn.types import (
 )
 
 T = TypeVar("T")
-GRAVITY_MPS2 = 9.80665
 
 log = logging.getLogger("aerolearn.links.mavsdk")
 
@@ -137,22 +132,12 @@ class MavsdkLink:
         self._p: dict[str, Any] = {}  # plugins: telemetry, action, offboard, direct
         self._setpoint: VelocityCommand = HOLD
         self._streaming = False
-        self._t_pos: float | None = None  # link clock at the newest position sample
-        self._target: TargetState | None = None
-        self._att = (0.0, 0.0, 0.0)  # roll, pitch, yaw (rad)
-        self._pos = (math.nan, math.nan, math.nan)
-        self._vel = (0.0, 0.0, 0.0)
-        self._range: tuple[float, float] | None = None  # (t_s, metres)
-        self._accel_up = 0.0
-        self._armed_known = False
-        self._armed = False
-        self._landed_state = 0  # MAVSDK LandedState: 1 ON_GROUND, 2 IN_AIR, ...
-        self.flight_mode = ""
+        self.tel = MavsdkTelemetry(clock, altitude_source=cfg.altitude_source,
+                                   distance_sensor_timeout_s=cfg.distance_sensor_timeout_s)
         self._t_setpoint = -math.inf  # link clock of the newest send()
         self.sent_setpoints = 0
         self.failed_setpoints = 0
         self.stale_setpoints = 0
-        self.dropped_targets = 0
         self.retried_commands = 0
         self.holds_skipped = 0
 
@@ -227,20 +212,20 @@ class MavsdkLink:
         """Telemetry subscriptions and setpoint streaming until cancelled."""
         if not self._p:
             raise LinkError(self.name, "run() before connect()")
-        tel = self._p["telemetry"]
+        tel, st = self._p["telemetry"], self.tel
         consumers: list[tuple[Callable[[], AsyncIterator[Any]], Callable[[Any], None]]] = [
-            (tel.subscribe_position_velocity_ned, self._on_position),
-            (tel.subscribe_attitude_euler, self._on_attitude),
-            (tel.subscribe_distance_sensor, self._on_range),
-            (tel.subscribe_imu, self._on_imu),
-            (tel.subscribe_armed, self._on_armed),
-            (tel.subscribe_landed_state, self._on_landed_state),
-            (tel.subscribe_flight_mode, self._on_flight_mode),
+            (tel.subscribe_position_velocity_ned, st.on_position),
+            (tel.subscribe_attitude_euler, st.on_attitude),
+            (tel.subscribe_distance_sensor, st.on_range),
+            (tel.subscribe_imu, st.on_imu),
+            (tel.subscribe_armed, st.on_armed),
+            (tel.subscribe_landed_state, st.on_landed_state),
+            (tel.subscribe_flight_mode, st.on_flight_mode),
         ]
         if self.cfg.landing_target == "mavlink":
             direct = self._p["direct"]
             consumers.append((lambda: direct.subscribe_message("LANDING_TARGET"),
-                              self._on_landing_target))
+                              st.on_landing_target))
         async with asyncio.TaskGroup() as tg:
             for i, (gen, handler) in enumerate(consumers):
                 tg.create_task(_consume(gen, handler), name=f"mavsdk-sub-{i}")
@@ -272,69 +257,12 @@ class MavsdkLink:
             except LinkError:
                 self.failed_setpoints += 1
 
-    # -- telemetry handlers -------------------------------------------------------------
-    def _on_position(self, pv: Any) -> None:
-        p, v = pv.position, pv.velocity
-        self._pos = (p.north_m, p.east_m, p.down_m)
-        self._vel = (v.north_m_s, v.east_m_s, v.down_m_s)
-        self._t_pos = self.clock.now()
-
-    def _on_attitude(self, e: Any) -> None:
-        self._att = (math.radians(e.roll_deg), math.radians(e.pitch_deg),
-                     math.radians(e.yaw_deg))
-
-    def _on_range(self, d: Any) -> None:
-        dist = d.current_distance_m
-        if math.isfinite(dist) and d.minimum_distance_m <= dist <= d.maximum_distance_m:
-            self._range = (self.clock.now(), dist)
-
-    def _on_imu(self, imu: Any) -> None:
-        a = imu.acceleration_frd
-        r, p = self._att[0], self._att[1]
-        f_down = -math.sin(p) * a.forward_m_s2 + math.sin(r) * math.cos(p) * a.right_m_s2 \
-            + math.cos(r) * math.cos(p) * a.down_m_s2
-        self._accel_up = -f_down - GRAVITY_MPS2
-
-    def _on_armed(self, armed: bool) -> None:
-        self._armed, self._armed_known = bool(armed), True
-
-    def _on_landed_state(self, state: Any) -> None:
-        self._landed_state = int(state)
-
-    def _on_flight_mode(self, mode: Any) -> None:
-        self.flight_mode = getattr(mode, "name", str(mode))
-
-    def _on_landing_target(self, msg: Any) -> None:
-        try:
-            f = json.loads(msg.fields_json)
-            xyz = (float(f["x"]), float(f["y"]), float(f["z"]))
-            frame, valid = int(f["frame"]), int(f.get("position_valid", 0))
-        except (ValueError, KeyError, TypeError):
-            self.dropped_targets += 1
-            return
-        pose = VehiclePose(self._pos, *self._att) if math.isfinite(self._pos[0]) else None
-        rel = landing_target_to_heading(frame, xyz, pose) if valid else None
-        if rel is None:
-            self.dropped_targets += 1
-            return
-        self._target = TargetState(self.clock.now(), rel, True)
-
     # -- the Link interface -------------------------------------------------------------
     def latest_vehicle(self) -> VehicleState | None:
-        """The newest position sample with the newest attitude, range and flags."""
-        if self._t_pos is None:
-            return None
-        alt = -self._pos[2]
-        if self.cfg.altitude_source == "distance_sensor" and self._range is not None:
-            t_r, dist = self._range
-            if self._t_pos - t_r <= self.cfg.distance_sensor_timeout_s:
-                alt = dist
-        return VehicleState(self._t_pos, self._pos, self._vel, self._att[2], alt,
-                            armed=self._armed, landed=self._landed_state == 1,
-                            accel_up_mps2=self._accel_up)
+        return self.tel.vehicle()
 
     def latest_target(self) -> TargetState | None:
-        return self._target
+        return self.tel.target
 
     def send(self, cmd: VelocityCommand) -> None:
         self._setpoint = cmd if cmd.is_finite() else HOLD
@@ -342,15 +270,20 @@ class MavsdkLink:
 
     @property
     def in_air(self) -> bool:
-        return self._landed_state not in (0, 1)
+        return self.tel.in_air
+
+    @property
+    def flight_mode(self) -> str:
+        return self.tel.flight_mode
 
     async def start_episode(self, start: StartPose | None) -> None:
-        await self._wait_for(lambda: self._t_pos is not None and self._landed_state != 0
-                             and self._armed_known, self.cfg.command_timeout_s,
+        st = self.tel
+        await self._wait_for(lambda: st.t_pos is not None and st.landed_state != 0
+                             and st.armed_known, self.cfg.command_timeout_s,
                              "no position, landed-state and armed telemetry")
         attach = self.cfg.start == "attach" or (
-            self.cfg.start == "auto" and self.in_air and self._armed)
-        if attach and not (self.in_air and self._armed):
+            self.cfg.start == "auto" and self.in_air and st.armed)
+        if attach and not (self.in_air and st.armed):
             raise LinkError(self.name, "start = 'attach' but the vehicle is not flying")
         if not attach:
             await self._takeoff(start)
@@ -371,7 +304,7 @@ class MavsdkLink:
         await self._command(act.arm, "arm")
         await self._bounded(act.takeoff(), "takeoff")
         await self._wait_for(lambda: self.in_air
-                             and -self._pos[2] >= target_m - 0.15,
+                             and -self.tel.pos[2] >= target_m - 0.15,
                              self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
 
     async def _enter_offboard(self) -> None:
@@ -401,11 +334,11 @@ class MavsdkLink:
         await self._bounded(off.set_position_ned(target), "set_position_ned")
 
         def arrived() -> bool:
-            n, e, d = self._pos
-            err = math.dist((n, e, d), (start.north_m, start.east_m, -start.altitude_m))
-            dyaw = abs(math.remainder(self._att[2] - start.yaw_rad, 2 * math.pi))
+            st = self.tel
+            err = math.dist(st.pos, (start.north_m, start.east_m, -start.altitude_m))
+            dyaw = abs(math.remainder(st.att[2] - start.yaw_rad, 2 * math.pi))
             return err <= self.cfg.start_tolerance_m and dyaw < 0.1 and math.hypot(
-                *self._vel[:2]) < 0.2
+                *st.vel[:2]) < 0.2
 
         await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose")
         await self._bounded(off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)),
@@ -418,11 +351,11 @@ class MavsdkLink:
         act = self._p["action"]
         if self.in_air:
             await self._command(act.land, "land")
-            await self._wait_for(lambda: self._landed_state == 1, self.cfg.land_timeout_s,
+            await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
                                  "did not land")
-        if self.cfg.disarm_at_end and self._armed:
+        if self.cfg.disarm_at_end and self.tel.armed:
             await self._command(act.disarm, "disarm")
-            await self._wait_for(lambda: not self._armed, self.cfg.command_timeout_s,
+            await self._wait_for(lambda: not self.tel.armed, self.cfg.command_timeout_s,
                                  "telemetry still armed after disarm")
         return None
 
@@ -434,7 +367,8 @@ class MavsdkLink:
         on a dead link never return and would pin executor threads for good."""
         self._streaming = False
         self._setpoint = HOLD
-        if self._t_pos is None or self.clock.now() - self._t_pos > self.cfg.link_lost_s:
+        t_pos = self.tel.t_pos
+        if t_pos is None or self.clock.now() - t_pos > self.cfg.link_lost_s:
             self.holds_skipped += 1
             log.warning("%s: link lost; leaving the hold to the vehicle's failsafe", self.name)
             return

@@ -115,3 +115,13 @@ async def test_trainer_worker_runs_on_its_cpus() -> None:
         with open(f"/proc/{tr.worker_pid}/stat") as f:
             nice = int(f.read().rsplit(")", 1)[1].split()[16])
         assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 5
+
+
+@pytest.mark.parametrize("name", ["px4.toml", "rosflight.toml", "sitl-mavlink.toml", "sitl.toml"])
+def test_shipped_daemon_configs_load_whole(name: str) -> None:
+    from aerolearn.settings import load_settings
+
+    cfg = load_settings(f"configs/{name}")
+    hardware = name in ("px4.toml", "rosflight.toml")
+    assert (cfg.run.realtime_priority > 0) == hardware  # the lockstep SITL needs no FIFO
+    assert cfg.run.gc_freeze
