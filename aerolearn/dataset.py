@@ -40,8 +40,8 @@ import pyarrow.parquet as pq
 
 import aerolearn
 from aerolearn.buffer import ACTION_DIM, TRUTH_DIM, SampleColumns
+from aerolearn.diskio import DiskIO, write_all
 from aerolearn.errors import JournalError
-from aerolearn.journal import DiskIO, write_all
 from aerolearn.types import EpisodeKind, LandingOutcome, Source, StartPose
 
 FORMAT_VERSION = 1

@@ -24,7 +24,6 @@ import dataclasses
 import errno
 import functools
 import logging
-import os
 import queue
 import struct
 import threading
@@ -34,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aerolearn.config import check_positive
+from aerolearn.diskio import DiskIO
 from aerolearn.errors import ConfigError, JournalError
 from aerolearn.journal_format import (
     END_MAGIC,
@@ -53,9 +53,9 @@ from aerolearn.types import Sample
 
 __all__ = [  # public API, with the format names re-exported from aerolearn.journal_format
     "END_MAGIC", "FILE_MAGIC", "FORMAT_VERSION", "MAX_PAYLOAD_BYTES", "SAMPLE_MAGIC",
-    "DiskIO", "JournalConfig", "JournalContents", "JournalStatus", "JournalWriter",
+    "JournalConfig", "JournalContents", "JournalStatus", "JournalWriter",
     "RecordCodec", "encode_end", "encode_header", "fsync_due", "journal_path", "read_journal",
-    "recover_journal", "write_all",
+    "recover_journal",
 ]
 
 log = logging.getLogger(__name__)
@@ -80,47 +80,6 @@ class JournalConfig:
                 f"({self.fsync_interval_s!r})",
                 value=self.batch_interval_s,
             )
-
-
-class DiskIO:
-    """The file operations of the writer thread, in one place so tests can make them fail."""
-
-    def create(self, path: Path, exclusive: bool = True) -> int:
-        flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
-        flags |= os.O_EXCL if exclusive else os.O_TRUNC
-        return os.open(path, flags, 0o644)
-
-    def pwrite(self, fd: int, data: bytes | bytearray | memoryview, offset: int) -> int:
-        return os.pwrite(fd, data, offset)
-
-    def fsync(self, fd: int) -> None:
-        os.fsync(fd)
-
-    def close(self, fd: int) -> None:
-        os.close(fd)
-
-    def replace(self, src: Path, dst: Path) -> None:
-        os.replace(src, dst)
-
-    def unlink(self, path: Path) -> None:
-        os.unlink(path)
-
-    def fsync_dir(self, path: Path) -> None:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def write_all(io: DiskIO, fd: int, data: bytes | bytearray, offset: int = 0) -> None:
-    """pwrite ``data`` at ``offset`` completely (short writes continued)."""
-    view = memoryview(data)
-    while view:
-        n = io.pwrite(fd, view, offset)
-        if n <= 0:
-            raise OSError(errno.EIO, "write returned 0 bytes")
-        view, offset = view[n:], offset + n
 
 
 def fsync_due(now_s: float, dirty_since_s: float | None, cfg: JournalConfig) -> bool:

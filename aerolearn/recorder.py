@@ -37,8 +37,9 @@ from aerolearn.dataset import (
     read_episode_record,
     read_episodes_jsonl,
 )
+from aerolearn.diskio import DiskIO
 from aerolearn.errors import JournalError
-from aerolearn.journal import DiskIO, JournalConfig, JournalStatus, JournalWriter
+from aerolearn.journal import JournalConfig, JournalStatus, JournalWriter
 from aerolearn.journal_format import read_journal
 from aerolearn.types import EpisodeKind, LandingOutcome, Sample
 

@@ -27,7 +27,7 @@ from aerolearn.dataset import (
     read_episodes_jsonl,
 )
 from aerolearn.dataset_info import dataset_info
-from aerolearn.journal import DiskIO
+from aerolearn.diskio import DiskIO
 from aerolearn.types import EpisodeKind, LandingOutcome, Sample, Source, StartPose
 
 DIM = 4

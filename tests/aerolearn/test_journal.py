@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from aerolearn.buffer import SampleColumns
+from aerolearn.diskio import DiskIO
 from aerolearn.errors import ConfigError, JournalError
-from aerolearn.journal import DiskIO, JournalConfig, JournalWriter, fsync_due
+from aerolearn.journal import JournalConfig, JournalWriter, fsync_due
 from aerolearn.journal_format import (
     RecordCodec,
     encode_end,

@@ -25,8 +25,9 @@ from aerolearn.dataset import (
     read_episodes_jsonl,
 )
 from aerolearn.dataset_info import dataset_info
+from aerolearn.diskio import DiskIO
 from aerolearn.errors import JournalError
-from aerolearn.journal import DiskIO, JournalConfig
+from aerolearn.journal import JournalConfig
 from aerolearn.journal_format import journal_path, read_journal
 from aerolearn.recorder import EpisodeMeta, Recorder
 from aerolearn.types import EpisodeKind, LandingOutcome, StartPose
