@@ -130,8 +130,8 @@ class Daemon:
         """
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
-        self._enter_realtime()
         self.gamepad.start()
+        self._enter_realtime()
         try:
             async with asyncio.TaskGroup() as tg:
                 workers = [

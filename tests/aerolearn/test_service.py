@@ -68,3 +68,28 @@ async def test_stale_pad_estimate_holds(tmp_path: Path) -> None:
     assert samples
     assert all(s.source == Source.FAILSAFE for s, _ in samples)
     assert all(c.alert for _, c in samples[1:])
+
+
+async def test_flight_runs_on_a_frozen_heap_and_fifo_loop_both_undone_after(
+    tmp_path: Path,
+) -> None:
+    """[run] gc_freeze and realtime_priority: in force on the tick, given back at exit."""
+    import gc
+    import os
+
+    cfg = _cfg(tmp_path, max_episode_s=1.0)
+    cfg = replace(cfg, run=replace(cfg.run, realtime_priority=5))
+    seen: list[tuple[int, int]] = []
+    async with open_daemon(cfg) as d:
+        d.on_tick = lambda daemon, s: seen.append((gc.get_freeze_count(),
+                                                   os.sched_getscheduler(0)))
+        spec = EpisodeSpec(
+            EpisodeKind.AUTONOMOUS, START, seed=1, phase="t", pad=PadConfig(), controller="pid"
+        )
+        await d.run(lambda dd: dd.fly_episode(spec))
+    assert seen and all(frozen > 0 for frozen, _ in seen)
+    fifo = getattr(os, "SCHED_FIFO", -1)
+    reset = getattr(os, "SCHED_RESET_ON_FORK", 0)
+    policies = {policy & ~reset for _, policy in seen}
+    assert policies in ({fifo}, {os.SCHED_OTHER})  # FIFO where permitted (root/CAP_SYS_NICE)
+    assert gc.get_freeze_count() == 0 and os.sched_getscheduler(0) == os.SCHED_OTHER
