@@ -3,7 +3,7 @@
 Per seed (DESIGN.md §9), all through the daemon with the simulated pilot:
 
 static pad   demonstrations (10) → 30 epochs → "Rollout" (6 other starts) → cue-driven
-             interventions (4 starts, 10-epoch fine-tune after each) → "R.A.I." (same 6)
+             interventions (4 starts, 30-epoch Policy Update after each) → "R.A.I." (same 6)
              → baselines PID, MRAC, LQR from the same 6 starts
 moving pad   baselines and the stationary policy attempt it (0.25 m/s) → 3 intervention
              episodes → 10 epochs → the adapted policy attempts it
@@ -89,7 +89,7 @@ def quick_config(cfg: AppConfig) -> AppConfig:
             moving_interventions=1,
             live_status=False,
         ),
-        trainer=replace(cfg.trainer, initial_epochs=3, finetune_epochs=2),
+        trainer=replace(cfg.trainer, initial_epochs=3, intervention_epochs=2, finetune_epochs=2),
         policy=replace(cfg.policy, mc_samples=200),
         link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=25.0)),
     )

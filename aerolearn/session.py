@@ -3,8 +3,9 @@
 A *phase* is a group of episodes flown the same way (demonstrations, pure rollouts,
 rollouts with cue-driven interventions, baselines), optionally followed by training.
 :func:`static_protocol` is Algorithm 1 on a static pad (DESIGN.md §9): 10 demonstrations →
-30 epochs → rollouts from 6 other starts → interventions from 4 starts, fine-tuning
-10 epochs after each intervention episode with new human samples → rollouts again.
+30 epochs → rollouts from 6 other starts → interventions from 4 starts, a Policy Update
+of ``intervention_epochs`` (30, Algorithm 1's n_max) after each intervention episode with
+new human samples → rollouts again.
 :func:`moving_protocol` continues on the moving pad: the stationary policy attempts it,
 3 intervention episodes, 10 epochs, the adapted policy attempts it.
 """
@@ -72,7 +73,7 @@ def static_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
             tuple(st.interventions[: s.intervention_episodes]),
             "supervise",
             pad=pad,
-            train_epochs=tr.finetune_epochs,
+            train_epochs=tr.intervention_epochs,
             train_each_episode=True,
         ),
     ]

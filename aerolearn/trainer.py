@@ -57,6 +57,11 @@ class TrainerConfig:
     """[trainer] section: epochs, optimiser, validation and worker limits."""
 
     initial_epochs: int = 30
+    # After each static-pad intervention episode: Algorithm 1's Policy Update runs to the
+    # same n_max = 30 as on the demonstrations (the paper gives 10 epochs only for the
+    # moving-pad adaptation, ``finetune_epochs``). Measured (README): 10 epochs leave the
+    # bent-by-corrections network unconsolidated and the MC-dropout spread ~flat.
+    intervention_epochs: int = 30
     finetune_epochs: int = 10
     batch_size: int = 64
     lr: float = 1e-4
@@ -80,6 +85,7 @@ class TrainerConfig:
         for i, v in enumerate(self.out_std_floor):
             check_positive(f"out_std_floor[{i}]", v)
         check_range("finetune_epochs", self.finetune_epochs, 1, 100_000)
+        check_range("intervention_epochs", self.intervention_epochs, 1, 100_000)
         check_range("batch_size", self.batch_size, 1, 1_000_000)
         check_positive("lr", self.lr)
         check_range("weight_decay", self.weight_decay, 0.0)

@@ -21,7 +21,8 @@ def test_thresholds_calibrated_then_recalibrated_to_the_target_rate(tmp_path: Pa
         cfg,
         session=replace(cfg.session, demos=3, rollouts=1, intervention_episodes=1,
                         final_rollouts=False, live_status=False),
-        trainer=replace(cfg.trainer, initial_epochs=3, finetune_epochs=2),
+        trainer=replace(cfg.trainer, initial_epochs=3, intervention_epochs=2,
+                        finetune_epochs=2),
         policy=replace(cfg.policy, mc_samples=200),
         cue_levels=replace(cfg.cue_levels, recalibrate="every", target_buzzer_rate=0.1),
     )

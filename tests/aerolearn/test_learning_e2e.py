@@ -1,7 +1,7 @@
 """The paper's static-pad loop through the whole daemon, lockstep SITL, seed 0.
 
 10 simulated demonstrations → 30 epochs → 6 rollouts from unseen starts → 4 episodes with
-cue-driven interventions (10-epoch fine-tune after each) → the 6 rollouts again.
+cue-driven interventions (30-epoch Policy Update after each) → the 6 rollouts again.
 """
 
 from __future__ import annotations
@@ -57,7 +57,9 @@ def test_interventions_happen_and_do_not_make_landing_worse(session) -> None:  #
     assert len(inter.trainings) >= 1 and all("live" in t for t in inter.trainings)
     assert _mean_r_cm(by["rai"]) <= _mean_r_cm(by["rollout"])
     before, after = (summarise(by[k]).mean_uncertainty for k in ("rollout", "rai"))
-    assert before > 0.0 and after > 0.0  # the factor is a finding (README), not asserted
+    # Mean MC-dropout uncertainty on the same 6 starts falls after the Policy Updates
+    # (measured 1.19× here, 1.19–1.35× over 5 seeds; not the paper's 5×, see README).
+    assert after > 0.0 and before > after
     print(
         f"rollout r {_mean_r_cm(by['rollout']):.1f} cm → R.A.I. {_mean_r_cm(by['rai']):.1f} cm;"
         f" uncertainty {before:.5f} → {after:.5f} ({before / after:.2f}×)"
