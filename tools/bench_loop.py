@@ -9,7 +9,12 @@ DESIGN.md §8 budget: tick (state in → setpoint out) p99 ≤ 2 ms and no misse
    retrains back to back (10 epochs on the demonstrations replicated to ≈ 20k samples).
 
 Prints lateness (wake-up after the scheduled time) and latency (tick start → setpoint
-sent and sample recorded) percentiles per step, missed ticks, and loaded/anchor ratios.
+sent and sample recorded) percentiles per step, missed ticks, and ratios against two
+machine anchors: a fixed workload of the tick's median CPU time paced at 50 Hz in this
+process after the daemon ("machine"), and the same workload in a second process running
+*during* the loaded step ("probe"), which sees the same VM pauses at the same time. On a
+VM the hypervisor's pauses are charged as CPU time of whatever was running; the probe is
+how to tell them from the daemon's own cost.
 
     .venv/bin/python tools/bench_loop.py [--loaded-s 120] [--anchor-s 30]
 """
@@ -19,12 +24,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+import multiprocessing as mp
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -87,7 +95,24 @@ async def _trainer_load(d: Daemon, data: ReplayBuffer, stop: asyncio.Event) -> i
     return n
 
 
-async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None) -> dict[str, float]:
+def _probe_main(conn: Connection, seconds: float, work_s: float) -> None:
+    """A second process measuring the machine at the same time as the daemon's tick."""
+    conn.send(asyncio.run(_work_anchor(seconds, work_s)))
+    conn.close()
+
+
+def _start_probe(seconds: float, work_s: float) -> tuple[BaseProcess, Connection]:
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_probe_main, args=(child, seconds, work_s), daemon=True)
+    proc.start()
+    child.close()
+    return proc, parent
+
+
+async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None,
+                probe_work_s: float = 0.0) -> dict[str, float]:
+    probe = _start_probe(seconds, probe_work_s) if probe_work_s > 0 else None
     d.timing = []
     missed0 = d.counters.missed_ticks
     stop = asyncio.Event()
@@ -99,7 +124,13 @@ async def _step(d: Daemon, seconds: float, load: ReplayBuffer | None) -> dict[st
     arr = np.asarray(d.timing)
     d.timing = None
     late_ms, lat_ms, cpu_ms = 1e3 * arr[:, 0], 1e3 * arr[:, 1], 1e3 * arr[:, 2]
-    return {
+    probed: dict[str, float] = {}
+    if probe is not None:
+        proc, conn = probe
+        if await asyncio.to_thread(conn.poll, 60.0):
+            probed = {f"probe_{k}": v for k, v in conn.recv().items()}
+        await asyncio.to_thread(proc.join, 10.0)
+    return probed | {
         "cpu_p50": float(np.percentile(cpu_ms, 50)), "cpu_p99": float(np.percentile(cpu_ms, 99)),
         "wall_s": time.monotonic() - t0,
         "ticks": len(arr),
@@ -219,9 +250,9 @@ def main() -> int:
                 )
 
                 async def both(dd: Daemon) -> tuple[dict[str, float], dict[str, float]]:
-                    return await _step(dd, args.anchor_s, None), await _step(
-                        dd, args.loaded_s, load
-                    )
+                    anchor = await _step(dd, args.anchor_s, None)
+                    loaded = await _step(dd, args.loaded_s, load, anchor["cpu_p50"] / 1e3)
+                    return anchor, loaded
 
                 res = await d.run(both)
                 assert res is not None
@@ -232,19 +263,28 @@ def main() -> int:
     work = asyncio.run(_work_anchor(args.anchor_s, anchor["cpu_p50"] / 1e3))
     print(f"machine anchor: a bare 50 Hz asyncio sleep wakes late by p50 {j50:.2f} ms, "
           f"p99 {j99:.2f} ms (scheduling jitter of this machine, no work at all)")
-    _print("machine", {**work, "episodes": 0, "trainings": 0, "late_p99": j99,
-                       "late_max": math.nan})
-    print(f"  (machine: a fixed {anchor['cpu_p50']:.2f} ms of numpy + Python per 50 Hz tick in "
-          "this process, nothing else running: what this VM adds by itself)")
+    extra = {"episodes": 0, "trainings": 0, "late_p99": j99, "late_max": math.nan}
+    _print("machine", {**work, **extra})
+    probe = {k[6:]: v for k, v in loaded.items() if k.startswith("probe_")}
+    if probe:
+        _print("probe", {**probe, **extra})
+    print(f"  (machine: a fixed {anchor['cpu_p50']:.2f} ms of numpy + Python per 50 Hz tick, "
+          "nothing else running, after the daemon; probe: the same in a second process "
+          "during the loaded step — what this VM adds by itself)")
     _print("anchor", anchor)
     _print("loaded", loaded)
     print(
         f"ratio loaded/anchor: latency p99 {loaded['lat_p99'] / anchor['lat_p99']:.2f}×, "
-        f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×; "
-        f"loaded/machine: p99 {loaded['lat_p99'] / work['lat_p99']:.2f}×, "
-        f"missed per minute {60 * loaded['missed'] / loaded['wall_s']:.1f} vs "
-        f"{60 * work['missed'] / work['wall_s']:.1f}"
+        f"p50 {loaded['lat_p50'] / anchor['lat_p50']:.2f}×"
     )
+    for name, ref in (("machine", work), ("probe", probe)):
+        if ref:
+            print(
+                f"ratio loaded/{name}: latency p99 {loaded['lat_p99'] / ref['lat_p99']:.2f}×, "
+                f"p50 {loaded['lat_p50'] / ref['lat_p50']:.2f}×; missed per minute "
+                f"{60 * loaded['missed'] / loaded['wall_s']:.1f} vs "
+                f"{60 * ref['missed'] / ref['wall_s']:.1f}"
+            )
     print(
         "budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
         f"running → p99 {loaded['lat_p99']:.3f} ms, missed {loaded['missed']:.0f}"
