@@ -44,14 +44,8 @@ from typing import Any
 from aerolearn.config import check_range
 from aerolearn.links.mavlink_target import UdpMavlink, parse_udp_url
 from aerolearn.types import StartPose
-from sitl.px4_emulation import (
-    FlightLogic,
-    LogicConfig,
-    Snapshot,
-    VehicleEvent,
-    ground_snapshot,
-    snapshot_from_sim,
-)
+from sitl.px4_emulation import FlightLogic, LogicConfig, VehicleEvent
+from sitl.px4_inputs import Snapshot, ground_snapshot, snapshot_from_sim
 from sitl.px4_telemetry import TelemetryEncoder
 
 __all__ = ["MavlinkVehicle", "MavlinkVehicleConfig", "VehicleEvent"]

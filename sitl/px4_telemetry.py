@@ -13,7 +13,8 @@ from collections.abc import Callable
 from typing import Any
 
 from aerolearn.links.mavlink_target import MAV_FRAME_BODY_FRD, heading_to_body_frd
-from sitl.px4_emulation import PARAMS, FlightLogic, LogicConfig, Mode, Snapshot, px4_custom_mode
+from sitl.px4_emulation import PARAMS, FlightLogic, LogicConfig, Mode, px4_custom_mode
+from sitl.px4_inputs import Snapshot
 
 EARTH_RADIUS_M = 6_371_000.0
 _SENSORS = (1 | 2 | 4 | 8 | 32  # gyro, accel, mag, baro, GPS

@@ -37,7 +37,8 @@ from aerolearn.config import check_range
 from aerolearn.errors import ConfigError
 from aerolearn.links.mavlink_target import MAV_FRAME_LOCAL_NED, UdpMavlink, UdpUrl, parse_udp_url
 from aerolearn.types import StartPose, VelocityCommand
-from sitl.px4_emulation import VehicleEvent, euler_from_quat
+from sitl.px4_emulation import VehicleEvent
+from sitl.px4_inputs import euler_from_quat
 from sitl.rosflight.dialect import FIRMWARE_COMPONENT_ID, load_dialect
 
 MODE_PASS_THROUGH, MODE_RATE, MODE_ANGLE = 0, 1, 2

@@ -36,8 +36,10 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
@@ -130,6 +132,7 @@ class MavsdkLink:
         self._mavsdk: Any = None
         self._system: Any = None
         self._p: dict[str, Any] = {}  # plugins: telemetry, action, offboard, direct
+        self._s: dict[str, Any] = {}  # their blocking counterparts: action, offboard
         self._setpoint: VelocityCommand = HOLD
         self._streaming = False
         self.tel = MavsdkTelemetry(clock, altitude_source=cfg.altitude_source,
@@ -140,6 +143,7 @@ class MavsdkLink:
         self.stale_setpoints = 0
         self.retried_commands = 0
         self.holds_skipped = 0
+        self.abandoned_calls = 0  # MAVSDK calls that never returned (dead link)
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -183,6 +187,8 @@ class MavsdkLink:
         s = self._system
         self._p = {"telemetry": TelemetryAsync(s), "action": ActionAsync(s),
                    "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s)}
+        # The blocking plugins under MAVSDK 4.1's asyncio wrappers, for _call (commands).
+        self._s = {k: self._p[k]._plugin for k in ("action", "offboard")}
 
     async def _wait_healthy(self) -> None:
         tel = self._p["telemetry"]
@@ -197,7 +203,7 @@ class MavsdkLink:
                             f"{self.cfg.health_timeout_s} s") from None
 
     def _destroy(self) -> None:
-        self._p = {}
+        self._p, self._s = {}, {}
         self._system = None
         if self._mavsdk is not None:
             self._mavsdk.destroy()
@@ -296,13 +302,13 @@ class MavsdkLink:
     async def _takeoff(self, start: StartPose | None) -> None:
         if self.in_air:
             raise LinkError(self.name, "start = 'takeoff' but the vehicle is already flying")
-        act = self._p["action"]
+        act = self._s["action"]
         if start is not None:
             await self._command(lambda: act.set_takeoff_altitude(start.altitude_m),
                                 "set_takeoff_alt")
-        target_m = await self._bounded(act.get_takeoff_altitude(), "get_takeoff_altitude")
+        target_m = await self._call(act.get_takeoff_altitude, "get_takeoff_altitude")
         await self._command(act.arm, "arm")
-        await self._bounded(act.takeoff(), "takeoff")
+        await self._call(act.takeoff, "takeoff")
         await self._wait_for(lambda: self.in_air
                              and -self.tel.pos[2] >= target_m - 0.15,
                              self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
@@ -310,12 +316,12 @@ class MavsdkLink:
     async def _enter_offboard(self) -> None:
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
 
-        off = self._p["offboard"]
+        off = self._s["offboard"]
         zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
         for attempt in range(2):
             # PX4 refuses offboard unless setpoints are already streaming: give MAVSDK's
             # 20 Hz re-send a few periods to deliver one before asking for the mode.
-            await self._bounded(off.set_velocity_body(zero), "initial setpoint")
+            await self._call(lambda: off.set_velocity_body(zero), "initial setpoint")
             await asyncio.sleep(0.15)
             try:
                 await self._command(off.start, "offboard start")
@@ -328,10 +334,10 @@ class MavsdkLink:
     async def _fly_to(self, start: StartPose) -> None:
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityBodyYawspeed
 
-        off = self._p["offboard"]
+        off = self._s["offboard"]
         target = PositionNedYaw(start.north_m, start.east_m, -start.altitude_m,
                                 math.degrees(start.yaw_rad))
-        await self._bounded(off.set_position_ned(target), "set_position_ned")
+        await self._call(lambda: off.set_position_ned(target), "set_position_ned")
 
         def arrived() -> bool:
             st = self.tel
@@ -341,14 +347,14 @@ class MavsdkLink:
                 *st.vel[:2]) < 0.2
 
         await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose")
-        await self._bounded(off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)),
-                            "zero setpoint")
+        zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
+        await self._call(lambda: off.set_velocity_body(zero), "zero setpoint")
 
     async def end_episode(self) -> LandingOutcome | None:
         """Land (if airborne), wait for the ground, disarm. The link cannot see the pad
         truth, so the outcome is None (the SITL endpoint reports it)."""
         self._streaming = False
-        act = self._p["action"]
+        act = self._s["action"]
         if self.in_air:
             await self._command(act.land, "land")
             await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
@@ -373,11 +379,11 @@ class MavsdkLink:
             log.warning("%s: link lost; leaving the hold to the vehicle's failsafe", self.name)
             return
         try:
-            await self._bounded(self._p["offboard"].stop(), "offboard stop")
+            await self._call(self._s["offboard"].stop, "offboard stop")
         except LinkError as exc:
             if "no answer" in str(exc):
-                raise  # timed out: the link is dead, do not queue another blocking call
-            await self._bounded(self._p["action"].hold(), "hold")
+                raise  # timed out: the link is dead, do not start another blocking call
+            await self._call(self._s["action"].hold, "hold")
 
     # -- helpers ------------------------------------------------------------------------
     async def _bounded(self, aw: Awaitable[T], what: str) -> T:
@@ -392,18 +398,53 @@ class MavsdkLink:
         except MavsdkError as exc:
             raise LinkError(self.name, f"{what}: {exc}") from exc
 
-    async def _command(self, make: Callable[[], Awaitable[T]], what: str) -> T:
+    async def _call(self, fn: Callable[[], T], what: str) -> T:
+        """One blocking MAVSDK call in a daemon thread of its own, bounded by
+        ``command_timeout_s``. On a dead link MAVSDK's calls can block for good (seen:
+        Action.hold after a radio cut); run in the loop's default executor, such a call
+        pins a worker that ``asyncio.run`` then waits for at exit, forever. Here the
+        stuck thread is abandoned (counted in ``abandoned_calls``) and never joined."""
+        from mavsdk.asyncio import MavsdkError
+
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[T] = loop.create_future()
+
+        def settle(ok: bool, value: Any) -> None:
+            if not fut.done():
+                fut.set_result(value) if ok else fut.set_exception(value)
+
+        def run() -> None:
+            value: Any
+            try:
+                value, ok = fn(), True
+            except BaseException as exc:  # handed to the awaiting task
+                value, ok = exc, False
+            with contextlib.suppress(RuntimeError):  # loop closed: nobody waits any more
+                loop.call_soon_threadsafe(settle, ok, value)
+
+        threading.Thread(target=run, name=f"mavsdk {what}", daemon=True).start()
+        try:
+            async with asyncio.timeout(self.cfg.command_timeout_s):
+                return await fut
+        except TimeoutError:
+            self.abandoned_calls += 1
+            raise LinkError(self.name, f"{what}: no answer within "
+                            f"{self.cfg.command_timeout_s} s") from None
+        except MavsdkError as exc:
+            raise LinkError(self.name, f"{what}: {exc}") from exc
+
+    async def _command(self, make: Callable[[], T], what: str) -> T:
         """An idempotent command (arm, disarm, mode, parameter), sent again up to
         ``command_retries`` times when MAVSDK timed out waiting for its ACK — on a lossy
         radio all of MAVSDK's own resends can be lost. A denial is final."""
         for _ in range(self.cfg.command_retries):
             try:
-                return await self._bounded(make(), what)
+                return await self._call(make, what)
             except LinkError as exc:
                 if not _mavsdk_timed_out(exc):
                     raise
                 self.retried_commands += 1
-        return await self._bounded(make(), what)
+        return await self._call(make, what)
 
     async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         try:

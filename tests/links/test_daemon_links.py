@@ -31,6 +31,7 @@ import contextlib
 import copy
 import math
 import shutil
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -338,7 +339,7 @@ async def test_mavsdk_link_resends_a_command_only_after_a_timeout() -> None:
     link = MavsdkLink(MavsdkLinkConfig(command_retries=2), RealClock())
     results: list[OffboardResult | None] = []
 
-    async def start() -> None:
+    def start() -> None:  # MAVSDK's blocking call, run by the link in a thread of its own
         r = results.pop(0)
         if r is not None:
             raise OffboardError(r, "start()")
@@ -354,6 +355,23 @@ async def test_mavsdk_link_resends_a_command_only_after_a_timeout() -> None:
     with pytest.raises(LinkError, match="TIMEOUT"):
         await link._command(start, "offboard start")
     assert len(results) == 1  # 1 + command_retries attempts
+
+
+async def test_a_mavsdk_call_that_never_returns_is_abandoned_not_waited_for() -> None:
+    """Seen on a dead link: Action.hold blocks for good. The link gives up after
+    command_timeout_s, counts it, and the stuck thread is a daemon thread outside the
+    loop's executor (asyncio.run would otherwise wait for it at exit, forever)."""
+    link = MavsdkLink(MavsdkLinkConfig(command_timeout_s=0.2), RealClock())
+    release = threading.Event()
+    try:
+        with pytest.raises(LinkError, match="no answer within 0.2 s"):
+            await link._call(release.wait, "hold")
+        assert link.abandoned_calls == 1
+        stuck = [t for t in threading.enumerate() if t.name == "mavsdk hold"]
+        assert len(stuck) == 1 and stuck[0].daemon
+        assert await link._call(lambda: 42, "get") == 42  # later calls are not held up
+    finally:
+        release.set()
 
 
 async def test_mavsdk_link_cut_under_the_daemon_holds_then_fails_safe(

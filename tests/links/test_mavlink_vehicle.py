@@ -15,7 +15,8 @@ from aerolearn.types import StartPose
 from sitl.mavlink_cli import main as cli_main
 from sitl.mavlink_cli import parse_start
 from sitl.mavlink_vehicle import MavlinkVehicle, MavlinkVehicleConfig
-from sitl.px4_emulation import LogicConfig, Mode, decode_setpoint, px4_custom_mode
+from sitl.px4_emulation import LogicConfig, Mode, px4_custom_mode
+from sitl.px4_inputs import decode_setpoint
 from sitl.sim import PadConfig, SimConfig, Simulator
 
 START = StartPose(0.8, -1.2, 1.5, 0.4)
