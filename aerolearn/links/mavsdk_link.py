@@ -36,10 +36,8 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
-import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
@@ -47,6 +45,7 @@ from typing import Any, Literal, TypeVar
 from aerolearn.clock import Clock
 from aerolearn.config import check_choice, check_positive, check_range
 from aerolearn.errors import ConfigError, LinkError
+from aerolearn.links.abandonable import call_abandonable
 from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
 from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 from aerolearn.types import (
@@ -399,33 +398,13 @@ class MavsdkLink:
             raise LinkError(self.name, f"{what}: {exc}") from exc
 
     async def _call(self, fn: Callable[[], T], what: str) -> T:
-        """One blocking MAVSDK call in a daemon thread of its own, bounded by
-        ``command_timeout_s``. On a dead link MAVSDK's calls can block for good (seen:
-        Action.hold after a radio cut); run in the loop's default executor, such a call
-        pins a worker that ``asyncio.run`` then waits for at exit, forever. Here the
-        stuck thread is abandoned (counted in ``abandoned_calls``) and never joined."""
+        """One blocking MAVSDK call, bounded by ``command_timeout_s``, in a thread that is
+        abandoned (counted in ``abandoned_calls``) if it never returns
+        (:mod:`aerolearn.links.abandonable`: a dead link must not hang the exit)."""
         from mavsdk.asyncio import MavsdkError
 
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[T] = loop.create_future()
-
-        def settle(ok: bool, value: Any) -> None:
-            if not fut.done():
-                fut.set_result(value) if ok else fut.set_exception(value)
-
-        def run() -> None:
-            value: Any
-            try:
-                value, ok = fn(), True
-            except BaseException as exc:  # handed to the awaiting task
-                value, ok = exc, False
-            with contextlib.suppress(RuntimeError):  # loop closed: nobody waits any more
-                loop.call_soon_threadsafe(settle, ok, value)
-
-        threading.Thread(target=run, name=f"mavsdk {what}", daemon=True).start()
         try:
-            async with asyncio.timeout(self.cfg.command_timeout_s):
-                return await fut
+            return await call_abandonable(fn, self.cfg.command_timeout_s, f"mavsdk {what}")
         except TimeoutError:
             self.abandoned_calls += 1
             raise LinkError(self.name, f"{what}: no answer within "
