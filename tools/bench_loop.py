@@ -3,7 +3,8 @@
 DESIGN.md §8 budget: tick (state in → setpoint out) p99 ≤ 2 ms and no missed ticks over
 5 minutes with the trainer running. Steps:
 
-1. lockstep (fast): 10 simulated demonstrations + the first training → a data dir;
+1. lockstep (fast): 10 simulated demonstrations + the first training → a data dir, then
+   10 wall seconds of policy rollouts back to back (the tick's own cost, never idle);
 2. real time, anchor: policy rollouts for ``--anchor-s`` wall seconds, trainer idle;
 3. real time, loaded: policy rollouts for ``--loaded-s`` wall seconds while the trainer
    retrains back to back (10 epochs on the demonstrations replicated to ≈ 20k samples).
@@ -50,18 +51,30 @@ from sitl.pad import PadConfig  # noqa: E402
 from sitl.starts import ring_starts  # noqa: E402
 
 
-def _lockstep_demos(cfg: AppConfig, root: Path) -> None:
-    async def go() -> None:
-        async with open_daemon(cfg, root) as d:
-            await d.run(lambda dd: run_phases(dd, static_protocol(cfg)[:1], seed=0))
+def _lockstep_demos(cfg: AppConfig, root: Path) -> dict[str, float]:
+    """Demonstrations + first training, then policy rollouts back to back in lockstep with
+    per-tick timing: the tick's own cost with the CPU never idle between ticks."""
 
-    asyncio.run(go())
+    async def go() -> dict[str, float]:
+        async with open_daemon(cfg, root) as d:
+
+            async def session(dd: Daemon) -> dict[str, float]:
+                await run_phases(dd, static_protocol(cfg)[:1], seed=0)
+                return await _step(dd, 10.0, None)
+
+            res = await d.run(session)
+            assert res is not None
+            return res
+
+    return asyncio.run(go())
 
 
 def _replicated(buf: ReplayBuffer, target: int) -> ReplayBuffer:
+    """The buffer's episodes copied until it holds about ``target`` human samples (what the
+    trainer trains on), so every refresh is the DESIGN.md §8 size."""
     out = ReplayBuffer(buf.state_dim)
     cols = buf.columns()
-    reps = max(1, target // max(1, len(cols)))
+    reps = max(1, round(target / max(1, buf.human_count)))
     for r in range(reps):
         shifted = replace(cols, episode_index=cols.episode_index + 1000 * (r + 1))
         out.load_episodes(shifted)
@@ -230,8 +243,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         t0 = time.perf_counter()
-        _lockstep_demos(base, root)
-        print(f"lockstep demos + first training: {time.perf_counter() - t0:.1f} s", flush=True)
+        hot = _lockstep_demos(base, root)
+        print(f"lockstep demos + first training + 10 s of rollouts: "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
         rt = replace(
             base,
             link=replace(base.link, pacing="realtime"),
@@ -244,8 +258,8 @@ def main() -> int:
             async with open_daemon(rt, root) as d:
                 load = _replicated(d.recorder.buffer, 20_000)
                 print(
-                    f"trainer load: {len(load)} samples × {rt.trainer.finetune_epochs} epochs "
-                    "per refresh, back to back",
+                    f"trainer load: {load.human_count} human samples × "
+                    f"{rt.trainer.finetune_epochs} epochs per refresh, back to back",
                     flush=True,
                 )
 
@@ -268,9 +282,13 @@ def main() -> int:
     probe = {k[6:]: v for k, v in loaded.items() if k.startswith("probe_")}
     if probe:
         _print("probe", {**probe, **extra})
-    print(f"  (machine: a fixed {anchor['cpu_p50']:.2f} ms of numpy + Python per 50 Hz tick, "
-          "nothing else running, after the daemon; probe: the same in a second process "
-          "during the loaded step — what this VM adds by itself)")
+    print(f"  (machine: a fixed numpy + Python workload per 50 Hz tick, sized hot to the "
+          f"tick's {anchor['cpu_p50']:.2f} ms median, nothing else running, after the daemon; "
+          "probe: the same in a second process during the loaded step — what this VM adds "
+          "by itself; their own p50 shows what the sizing gave)")
+    _print("lockstep", hot)
+    print("  (lockstep: the same ticks back to back, simulated time, no idle between ticks: "
+          "the tick's own cost; its lateness is in simulated time)")
     _print("anchor", anchor)
     _print("loaded", loaded)
     print(
