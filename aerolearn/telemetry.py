@@ -20,6 +20,7 @@ link must stamp them with the daemon's clock; a link that stops updating cannot 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -51,6 +52,21 @@ class AltitudeFilterConfig:
         check_range("max_consecutive_rejects", self.max_consecutive_rejects, 1, 10_000)
 
 
+@functools.lru_cache(maxsize=16)
+def transition(dt: float, accel_noise_mps2: float,
+               bias_walk: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """F, B, Q for a step of ``dt`` with the measured acceleration as input; read-only and
+    cached, since ``dt`` repeats at a steady telemetry rate."""
+    h = 0.5 * dt * dt
+    f = np.array([[1.0, dt, -h], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
+    b = np.array([[h], [dt], [0.0]])
+    q = b @ b.T * accel_noise_mps2**2  # the acceleration noise enters like the input
+    q[2, 2] += bias_walk**2 * dt
+    for m in (f, b, q):
+        m.setflags(write=False)
+    return f, b, q
+
+
 class AltitudeFilter:
     """Kalman filter on [z_up, vz_up, accel_bias], IMU-driven, with gated altitude updates."""
 
@@ -64,24 +80,10 @@ class AltitudeFilter:
         self.rejected = 0
         self.resets = 0
         self._reject_run = 0
-        self._last_dt = math.nan
-        self._last_fbq: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _matrices(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """F, B, Q for a step of ``dt`` with the measured acceleration as input (the last
-        step's are reused when ``dt`` repeats, as it does at a steady telemetry rate)."""
-        if dt == self._last_dt and self._last_fbq is not None:
-            return self._last_fbq
-        h = 0.5 * dt * dt
-        f = np.array([[1.0, dt, -h], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
-        b = np.array([[h], [dt], [0.0]])
-        g = np.array([[h], [dt], [0.0]])
-        q = g @ g.T * self.cfg.accel_noise_mps2**2
-        q[2, 2] += self.cfg.bias_walk_mps2_per_sqrt_s**2 * dt
-        for m in (f, b, q):
-            m.setflags(write=False)
-        self._last_dt, self._last_fbq = dt, (f, b, q)
-        return f, b, q
+        c = self.cfg
+        return transition(dt, c.accel_noise_mps2, c.bias_walk_mps2_per_sqrt_s)
 
     def reset(self, altitude_m: float) -> None:
         """Start over at ``altitude_m``, at rest, with the bias unknown."""

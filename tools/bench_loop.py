@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -169,19 +168,10 @@ def _print(name: str, r: dict[str, float]) -> None:
     )
 
 
-async def _jitter(seconds: float) -> tuple[float, float]:
-    """Anchor: how late a bare 50 Hz asyncio sleep wakes on this machine (p50, p99 ms)."""
-    loop, late = asyncio.get_running_loop(), list[float]()
-    t = loop.time() + 0.02
-    while len(late) < seconds * 50:
-        await asyncio.sleep(max(0.0, t - loop.time()))
-        late.append(1e3 * (loop.time() - t))
-        t += 0.02
-    return float(np.percentile(late, 50)), float(np.percentile(late, 99))
-
-
 def _fixed_work(target_s: float) -> Callable[[], None]:
-    """A deterministic numpy + Python workload calibrated (hot) to ``target_s``."""
+    """A deterministic numpy + Python workload calibrated (hot) to ``target_s``; 0: none."""
+    if target_s <= 0:
+        return lambda: None
     a = np.random.default_rng(0).random((250, 130), dtype=np.float32)
     b = np.random.default_rng(1).random((130, 72), dtype=np.float32)
 
@@ -202,14 +192,15 @@ def _fixed_work(target_s: float) -> Callable[[], None]:
 
 
 async def _work_anchor(seconds: float, work_s: float, dt_s: float = 0.02) -> dict[str, float]:
-    """Anchor in the same process: a fixed ``work_s`` of CPU per 50 Hz tick, paced and
+    """Anchor: a fixed ``work_s`` of CPU per 50 Hz tick (0: a bare sleep), paced and
     counted like the daemon's tick. Whatever this shows (vCPU pauses, steal, timer
     slack) is the machine's, not the daemon's."""
     loop, work = asyncio.get_running_loop(), _fixed_work(work_s)
-    wall, cpu, missed = list[float](), list[float](), 0
+    wall, cpu, late, missed = list[float](), list[float](), list[float](), 0
     t = loop.time() + dt_s
     while len(wall) < seconds / dt_s:
         await asyncio.sleep(max(0.0, t - loop.time()))
+        late.append(1e3 * (loop.time() - t))
         w0, c0 = time.perf_counter(), time.thread_time()
         work()
         wall.append(1e3 * (time.perf_counter() - w0))
@@ -224,6 +215,8 @@ async def _work_anchor(seconds: float, work_s: float, dt_s: float = 0.02) -> dic
         "lat_p50": float(np.percentile(wall, 50)), "lat_p99": float(np.percentile(wall, 99)),
         "lat_max": float(np.max(wall)),
         "cpu_p50": float(np.percentile(cpu, 50)), "cpu_p99": float(np.percentile(cpu, 99)),
+        "late_p50": float(np.percentile(late, 50)), "late_p99": float(np.percentile(late, 99)),
+        "late_max": float(np.max(late)), "episodes": 0, "trainings": 0,
     }
 
 
@@ -273,15 +266,15 @@ def main() -> int:
                 return res
 
         anchor, loaded = asyncio.run(go())
-    j50, j99 = asyncio.run(_jitter(10.0))
+    bare = asyncio.run(_work_anchor(10.0, 0.0))
     work = asyncio.run(_work_anchor(args.anchor_s, anchor["cpu_p50"] / 1e3))
-    print(f"machine anchor: a bare 50 Hz asyncio sleep wakes late by p50 {j50:.2f} ms, "
-          f"p99 {j99:.2f} ms (scheduling jitter of this machine, no work at all)")
-    extra = {"episodes": 0, "trainings": 0, "late_p99": j99, "late_max": math.nan}
-    _print("machine", {**work, **extra})
+    print(f"machine anchor: a bare 50 Hz asyncio sleep wakes late by p50 "
+          f"{bare['late_p50']:.2f} ms, p99 {bare['late_p99']:.2f} ms (scheduling jitter of "
+          "this machine, no work at all)")
+    _print("machine", work)
     probe = {k[6:]: v for k, v in loaded.items() if k.startswith("probe_")}
     if probe:
-        _print("probe", {**probe, **extra})
+        _print("probe", probe)
     print(f"  (machine: a fixed numpy + Python workload per 50 Hz tick, sized hot to the "
           f"tick's {anchor['cpu_p50']:.2f} ms median, nothing else running, after the daemon; "
           "probe: the same in a second process during the loaded step — what this VM adds "

@@ -153,6 +153,22 @@ def run_vehicle() -> Callable[[Any], Any]:
     return running
 
 
+@contextlib.asynccontextmanager
+async def connected(link: Any) -> AsyncIterator[Any]:
+    """``link`` connected, with its ``run()`` task for the block; closed on exit."""
+    try:
+        await link.connect()
+        async with running(link):
+            yield link
+    finally:
+        await link.close()
+
+
+@pytest.fixture
+def run_link() -> Callable[[Any], Any]:
+    return connected
+
+
 def pad_seek(rel: tuple[float, float, float] | None, *, gain: float = 0.8,
              vmax: float = 0.6, align_m: float = 0.12, descend_mps: float = 0.35
              ) -> VelocityCommand:

@@ -49,18 +49,11 @@ def make_vehicle(vehicle_port: int, *, start_mode: str = "air", **logic: Any) ->
 
 
 @contextlib.asynccontextmanager
-async def linked(port: int, **cfg: Any) -> AsyncIterator[MavsdkLink]:
+async def linked(run_link: Any, port: int, **cfg: Any) -> AsyncIterator[MavsdkLink]:
     """A connected MavsdkLink with its run() task; closed on exit."""
     link = MavsdkLink(MavsdkLinkConfig(url=f"udpin://127.0.0.1:{port}", **cfg), RealClock())
-    await link.connect()
-    task = asyncio.create_task(link.run())
-    try:
+    async with run_link(link):
         yield link
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-        await link.close()
 
 
 LAG_S = 0.3
@@ -157,10 +150,10 @@ async def test_connect_retries_then_reports(free_port: Any, run_vehicle: Any) ->
 
 
 async def test_takes_off_flies_to_start_and_lands_on_the_static_pad(
-        free_port: Any, run_vehicle: Any, seek: Any, report: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, seek: Any, report: Any) -> None:
     port = free_port()
     vehicle = make_vehicle(port, start_mode="ground")
-    async with run_vehicle(vehicle), linked(port) as link:
+    async with run_vehicle(vehicle), linked(run_link, port) as link:
         assert not link.in_air
         await link.start_episode(START)
         v = link.latest_vehicle()
@@ -190,11 +183,12 @@ async def test_takes_off_flies_to_start_and_lands_on_the_static_pad(
 
 
 async def test_lands_through_20pct_loss_and_50ms_latency(
-        free_port: Any, run_vehicle: Any, fault_proxy: Any, seek: Any, report: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, fault_proxy: Any, seek: Any,
+        report: Any) -> None:
     port = free_port()
     proxy = await fault_proxy(port, loss=0.2, latency_s=0.05, seed=5)
     vehicle = make_vehicle(proxy.front_port)
-    async with run_vehicle(vehicle), linked(port, command_timeout_s=8.0) as link:
+    async with run_vehicle(vehicle), linked(run_link, port, command_timeout_s=8.0) as link:
         await link.start_episode(None)  # attach: the vehicle is hovering at the start
         await fly_to_pad(link, vehicle, seek, timeout_s=60)
         await link.end_episode()
@@ -206,11 +200,12 @@ async def test_lands_through_20pct_loss_and_50ms_latency(
 
 
 async def test_link_cut_mid_flight_holds_then_lands(
-        free_port: Any, run_vehicle: Any, fault_proxy: Any, wait: Any, report: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, fault_proxy: Any, wait: Any,
+        report: Any) -> None:
     port = free_port()
     proxy = await fault_proxy(port)
     vehicle = make_vehicle(proxy.front_port, hold_then_land_s=2.0)
-    async with run_vehicle(vehicle), linked(port) as link:
+    async with run_vehicle(vehicle), linked(run_link, port) as link:
         await link.start_episode(None)
         link.send(VelocityCommand(0.3, 0.0, 0.0, 0.0))
         await wait(lambda: vehicle.logic.mode is Mode.OFFBOARD and vehicle.t_s > 2.0, 10,
@@ -279,10 +274,10 @@ async def test_daemon_killed_failsafe_engages_within_com_of_loss_t(
 
 
 async def test_stale_send_becomes_hold_and_hold_leaves_offboard(
-        free_port: Any, run_vehicle: Any, wait: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, wait: Any) -> None:
     port = free_port()
     vehicle = make_vehicle(port)
-    async with run_vehicle(vehicle), linked(port, setpoint_timeout_s=0.3) as link:
+    async with run_vehicle(vehicle), linked(run_link, port, setpoint_timeout_s=0.3) as link:
         await link.start_episode(None)
         link.send(VelocityCommand(0.4, 0.0, 0.0, 0.0))
         await wait(lambda: vehicle.logic.mode is Mode.OFFBOARD and vehicle.logic.setpoint

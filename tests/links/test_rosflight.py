@@ -42,23 +42,13 @@ def make_board(board: int, companion: int, mocap: int | None = None,
 
 
 @contextlib.asynccontextmanager
-async def linked(bind: int, board: int, mocap: int, hover_throttle: float,
+async def linked(run_link: Any, bind: int, board: int, mocap: int, hover_throttle: float,
                  **kw: Any) -> AsyncIterator[RosflightLink]:
     cfg = RosflightLinkConfig(bind=f"127.0.0.1:{bind}", board=f"127.0.0.1:{board}",
                               mocap=MavlinkTargetConfig(url=f"udpin:127.0.0.1:{mocap}"),
                               reef=ReefConfig(hover_throttle=hover_throttle), **kw)
-    link = RosflightLink(cfg, RealClock())
-    try:
-        await link.connect()
-        task = asyncio.create_task(link.run())
-        try:
-            yield link
-        finally:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
-    finally:
-        await link.close()
+    async with run_link(RosflightLink(cfg, RealClock())) as link:
+        yield link
 
 
 # -- the dialect ----------------------------------------------------------------------------
@@ -194,10 +184,10 @@ async def test_board_ignores_foreign_senders_and_garbage(
 # -- link + REEF ----------------------------------------------------------------------------
 
 async def test_reef_hovers_and_lands_on_the_pad(
-        free_port: Any, run_vehicle: Any, seek: Any, wait: Any, report: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, seek: Any, wait: Any, report: Any) -> None:
     pb, pc, pm = free_port(), free_port(), free_port()
     board = make_board(pb, pc, pm)
-    async with run_vehicle(board), linked(pc, pb, pm, board.sim.hover_throttle) as link:
+    async with run_vehicle(board), linked(run_link, pc, pb, pm, board.sim.hover_throttle) as link:
         await link.start_episode(None)
         t0, n0 = board.t_s, board.counters.offboard
         await wait(lambda: board.t_s > t0 + 0.5, 5, "settle")
@@ -227,12 +217,13 @@ async def test_reef_hovers_and_lands_on_the_pad(
 
 
 async def test_reef_lands_or_rc_holds_through_loss_and_latency(
-        free_port: Any, run_vehicle: Any, fault_proxy: Any, seek: Any, report: Any) -> None:
+        free_port: Any, run_vehicle: Any, run_link: Any, fault_proxy: Any, seek: Any,
+        report: Any) -> None:
     pb, pc, pm = free_port(), free_port(), free_port()
     px_board = await fault_proxy(pc, loss=0.2, latency_s=0.05, seed=8)
     px_mocap = await fault_proxy(pm, loss=0.2, latency_s=0.05, seed=9)
     board = make_board(pb, px_board.front_port, px_mocap.front_port)
-    async with run_vehicle(board), linked(pc, px_board.back_port, pm,
+    async with run_vehicle(board), linked(run_link, pc, px_board.back_port, pm,
                                           board.sim.hover_throttle) as link:
         await link.start_episode(None)
         async with asyncio.timeout(90):
@@ -249,10 +240,11 @@ async def test_reef_lands_or_rc_holds_through_loss_and_latency(
     report("rosflight RC takeovers during the lossy landing", float(len(takeovers)))
 
 
-async def test_hold_hands_control_to_rc(free_port: Any, run_vehicle: Any, wait: Any) -> None:
+async def test_hold_hands_control_to_rc(
+        free_port: Any, run_vehicle: Any, run_link: Any, wait: Any) -> None:
     pb, pc, pm = free_port(), free_port(), free_port()
     board = make_board(pb, pc, pm)
-    async with run_vehicle(board), linked(pc, pb, pm, board.sim.hover_throttle,
+    async with run_vehicle(board), linked(run_link, pc, pb, pm, board.sim.hover_throttle,
                                           setpoint_timeout_s=0.2) as link:
         await link.start_episode(None)
         await wait(lambda: not board.rc_control, 5, "offboard")
