@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from aerolearn.errors import AerolearnError
+from aerolearn.core.errors import AerolearnError
 
 EXIT_USAGE = 2
 
@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
         "sitl", help="the SITL: 'demo', or a vehicle endpoint: --mavlink URL --gcs URL | rosflight",
         description="aerolearn sitl demo | aerolearn sitl --mavlink udpout:127.0.0.1:14540 "
         "--gcs udpout:127.0.0.1:14550 [...] | aerolearn sitl rosflight [...] "
-        "(see python -m sitl.mavlink_cli --help)")
+        "(see python -m sitl.endpoints.cli --help)")
     sitl.add_argument("what", nargs="?", default=None, help="'demo' for the pilot demo")
 
     exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
@@ -67,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["sitl"] and argv[1:2] not in (["demo"], ["-h"], ["--help"]):
-        from sitl.mavlink_cli import main as endpoint_main  # its own option parser
+        from sitl.endpoints.cli import main as endpoint_main  # its own option parser
 
         return int(endpoint_main(argv[1:]) or 0)
     args = _parser().parse_args(argv)
@@ -99,7 +99,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return cmd_calibrate(args.dataset, args.policies, args.config)
     if args.cmd == "dataset":
-        from aerolearn.dataset_info import dataset_info
+        from aerolearn.data.dataset_info import dataset_info
 
         if not (Path(args.dataset) / "data").is_dir():
             raise AerolearnError(f"{args.dataset} is not a dataset folder (no data/ inside)")
@@ -111,11 +111,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         run_demo()
         return 0
     if args.cmd == "experiment":
-        from aerolearn.experiment import cmd_experiment
+        from aerolearn.experiments.experiment import cmd_experiment
 
         return cmd_experiment(args.config, args.out, args.seeds, quick=args.quick)
     if args.cmd == "plot":
-        from aerolearn.plots import cmd_plot
+        from aerolearn.experiments.plots import cmd_plot
 
         return cmd_plot(args.dir)
     raise AssertionError(args.cmd)

@@ -9,12 +9,14 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from aerolearn.app import open_daemon
-from aerolearn.buffer import ReplayBuffer
-from aerolearn.dataset import load_dataset
-from aerolearn.errors import AerolearnError
-from aerolearn.service import Daemon, EpisodeStats
-from aerolearn.session import (
+from aerolearn.core.errors import AerolearnError
+from aerolearn.daemon.app import open_daemon
+from aerolearn.daemon.service import Daemon, EpisodeStats
+from aerolearn.daemon.settings import AppConfig, load_settings
+from aerolearn.daemon.status import LiveStatus
+from aerolearn.data.buffer import ReplayBuffer
+from aerolearn.data.dataset import load_dataset
+from aerolearn.experiments.session import (
     Phase,
     PhaseResult,
     moving_protocol,
@@ -23,8 +25,6 @@ from aerolearn.session import (
     static_protocol,
     summary_table,
 )
-from aerolearn.settings import AppConfig, load_settings
-from aerolearn.status import LiveStatus
 
 
 def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
@@ -103,7 +103,7 @@ def uncertainty_line(results: list[PhaseResult]) -> None:
     """Print the mean uncertainty before/after interventions and its reduction factor."""
     by = {r.phase.name: r for r in results}
     if "rollout" in by and "rai" in by:
-        from aerolearn.session import summarise
+        from aerolearn.experiments.session import summarise
 
         before = summarise(by["rollout"]).mean_uncertainty
         after = summarise(by["rai"]).mean_uncertainty
@@ -116,7 +116,7 @@ def uncertainty_line(results: list[PhaseResult]) -> None:
 
 async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> int:
     """``aerolearn train``: fit a policy offline on a recorded dataset's human samples."""
-    from aerolearn.policy_runtime import PolicyRuntime
+    from aerolearn.learning.policy_runtime import PolicyRuntime
 
     cfg = load_settings(config)
     buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
@@ -142,10 +142,10 @@ async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> 
 
 def cmd_calibrate(dataset: str, policies: str, config: str) -> int:
     """``aerolearn calibrate``: print cue thresholds from the demos' uncertainty."""
-    from aerolearn.checkpoint import PolicyStore
+    from aerolearn.core.types import EpisodeKind
     from aerolearn.cues.levels import calibrate
-    from aerolearn.types import EpisodeKind
-    from aerolearn.uncertainty import MCDropoutEstimator
+    from aerolearn.learning.checkpoint import PolicyStore
+    from aerolearn.learning.uncertainty import MCDropoutEstimator
 
     cfg = load_settings(config)
     scan = PolicyStore(policies, cfg.policy, cfg.features).latest_good()

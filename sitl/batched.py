@@ -1,7 +1,7 @@
 """The SITL vectorised over a leading vehicle axis: N vehicles, one numpy step.
 
-Same equations as the scalar :class:`sitl.sim.Simulator` — the functions of sitl.dynamics,
-sitl.aero and sitl.inner_loop are called with (N,) arrays and the ``ARRAY`` ops instead of
+Same equations as the scalar :class:`sitl.sim.Simulator` — the functions of sitl.physics.dynamics,
+sitl.physics.aero and sitl.inner_loop are called with (N,) arrays and the ``ARRAY`` ops instead of
 floats and ``SCALAR`` — so with wind noise off the two give the same trajectories (guarded
 by tests/sitl/test_batched.py). For batched evaluation of controllers and policies:
 truth-state outputs only (no sensor models), one command mode and one payload for all
@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from aerolearn.types import LandingOutcome, StartPose
-from sitl.dynamics import (
+from aerolearn.core.types import LandingOutcome, StartPose
+from sitl.inner_loop import attitude_command, make_gains, rate_loop, velocity_loop
+from sitl.physics.dynamics import (
     ARRAY,
     GRAVITY_MPS2,
     lowest_foot_height,
@@ -27,11 +28,10 @@ from sitl.dynamics import (
     trimmed_hover,
     yaw_of,
 )
-from sitl.inner_loop import attitude_command, make_gains, rate_loop, velocity_loop
-from sitl.pad import PadConfig, PadTrack, landing_outcome
-from sitl.params import load_vehicle, resolve_path
+from sitl.physics.params import load_vehicle, resolve_path
+from sitl.physics.wind import gust_coeffs, gust_step, initial_gust, mean_wind_ned
 from sitl.sim import SimConfig
-from sitl.wind import gust_coeffs, gust_step, initial_gust, mean_wind_ned
+from sitl.world.pad import PadConfig, PadTrack, landing_outcome
 
 REASONS = ("", "touchdown", "crash", "geofence", "timeout")  # index = reason code
 

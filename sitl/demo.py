@@ -9,12 +9,12 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
+from aerolearn.core.types import LandingOutcome, StartPose
 from aerolearn.gamepads.mapping import StickShape
-from aerolearn.types import LandingOutcome, StartPose
 from sitl.pilot import PilotConfig, SimulatedPilot
 from sitl.runner import fly_episode
 from sitl.sim import PadConfig, SimConfig, Simulator
-from sitl.starts import ring_starts
+from sitl.world.starts import ring_starts
 
 HEADER = (f"{'pad':<7}{'#':>3}  {'start N,E,alt m':<18}{'x cm':>7}{'y cm':>7}{'r cm':>7}"
           f"{'v m/s':>7}  {'on pad':<7}{'T s':>6}  reason")

@@ -27,13 +27,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from aerolearn.config import check_positive, check_range
-from aerolearn.errors import ConfigError
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import LandingOutcome, StartPose, VelocityCommand
 from aerolearn.gamepads.mapping import StickShape
-from aerolearn.types import LandingOutcome, StartPose, VelocityCommand
-from sitl.pilot import wrap_pi
+from sitl.pilot.pilot import wrap_pi
 from sitl.sim import PadConfig, SimConfig, Simulator
-from sitl.starts import ring_starts
+from sitl.world.starts import ring_starts
 
 TERMINAL_REASONS_TRUNCATED = ("timeout",)
 

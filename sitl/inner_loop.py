@@ -13,7 +13,7 @@ position-control rate with a 50 Hz estimator) and the attitude + rate loops at
 state (an EKF-quality estimate) and knows only the *nominal* mass and geometry, so a payload
 change is rejected by its integrators, as on a real vehicle.
 
-All loop functions use only arithmetic and ``ops`` (see sitl.dynamics) and are shared by
+All loop functions use only arithmetic and ``ops`` (see sitl.physics.dynamics) and are shared by
 the scalar and batched SITL. Controller state lives in plain tuples (documented per
 function) so the scalar path stays fast.
 """
@@ -26,9 +26,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from aerolearn.config import check_positive, check_range
-from sitl.dynamics import GRAVITY_MPS2, quat_from_euler
-from sitl.params import ROTOR_SPINS, VehicleParams
+from aerolearn.core.config import check_positive, check_range
+from sitl.physics.dynamics import GRAVITY_MPS2, quat_from_euler
+from sitl.physics.params import ROTOR_SPINS, VehicleParams
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from aerolearn.config import check_positive
+from aerolearn.core.config import check_positive
+from aerolearn.core.types import HOLD, CueState, LandingOutcome, StartPose, VelocityCommand
 from aerolearn.gamepads.mapping import StickShape, sticks_to_command
-from aerolearn.types import HOLD, CueState, LandingOutcome, StartPose, VelocityCommand
-from sitl.pilot import Mode, SimulatedPilot
+from sitl.pilot.pilot import Mode, SimulatedPilot
 from sitl.state import TruthState
 
 

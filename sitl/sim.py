@@ -2,7 +2,7 @@
 
 ``step(dt)`` advances by whole fixed physics steps (``physics_hz``); the inner loop, the
 wind and the sensors run at their own divided rates inside it (see sitl.inner_loop and
-sitl.sensors). The scalar hot path is plain floats and ``math`` (numpy per call would be
+sitl.world.sensors). The scalar hot path is plain floats and ``math`` (numpy per call would be
 ~20× slower for one vehicle); sitl.batched runs the same equations over numpy arrays.
 
 Randomness: ``reset(seed=...)`` makes one ``np.random.Generator`` and spawns a child per
@@ -23,19 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerolearn.config import check_positive, check_range
-from aerolearn.errors import ConfigError
-from aerolearn.types import LandingOutcome, StartPose, TargetState, VehicleState, VelocityCommand
-from sitl.dynamics import (
-    GRAVITY_MPS2,
-    SCALAR,
-    State,
-    lowest_foot_height,
-    make_plant,
-    rotation,
-    step,
-    trimmed_hover,
-    yaw_of,
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import (
+    LandingOutcome,
+    StartPose,
+    TargetState,
+    VehicleState,
+    VelocityCommand,
 )
 from sitl.inner_loop import (
     InnerLoopConfig,
@@ -46,11 +41,22 @@ from sitl.inner_loop import (
     rate_loop,
     velocity_loop,
 )
-from sitl.pad import PadConfig, PadTrack, landing_outcome, surface_height
-from sitl.params import VehicleParams, load_vehicle, resolve_path
-from sitl.sensors import NormalStream, SensorConfig, TargetQueue
+from sitl.physics.dynamics import (
+    GRAVITY_MPS2,
+    SCALAR,
+    State,
+    lowest_foot_height,
+    make_plant,
+    rotation,
+    step,
+    trimmed_hover,
+    yaw_of,
+)
+from sitl.physics.params import VehicleParams, load_vehicle, resolve_path
+from sitl.physics.wind import WindConfig, gust_coeffs, gust_step, initial_gust, mean_wind_ned
 from sitl.state import ImuSample, TruthState
-from sitl.wind import WindConfig, gust_coeffs, gust_step, initial_gust, mean_wind_ned
+from sitl.world.pad import PadConfig, PadTrack, landing_outcome, surface_height
+from sitl.world.sensors import NormalStream, SensorConfig, TargetQueue
 
 __all__ = ["PadConfig", "SensorConfig", "SimConfig", "Simulator", "WindConfig",
            "InnerLoopConfig"]
@@ -58,7 +64,7 @@ __all__ = ["PadConfig", "SensorConfig", "SimConfig", "Simulator", "WindConfig",
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Everything the SITL needs; load with ``aerolearn.config.from_mapping``."""
+    """Everything the SITL needs; load with ``aerolearn.core.config.from_mapping``."""
 
     physics_hz: float = 500.0
     vehicle_file: str = "configs/vehicle.toml"

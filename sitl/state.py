@@ -1,4 +1,4 @@
-"""Ground-truth and sensor sample types of the SITL (frames as in aerolearn.types)."""
+"""Ground-truth and sensor sample types of the SITL (frames as in aerolearn.core.types)."""
 
 from __future__ import annotations
 

@@ -24,9 +24,9 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from aerolearn.features import FeatureSpec, state_vector  # noqa: E402
-from aerolearn.policy import Model, Normaliser, PolicyConfig, PolicyNet, init_weights  # noqa: E402
-from aerolearn.uncertainty import MCDropoutEstimator, pin_threads  # noqa: E402
+from aerolearn.learning.features import FeatureSpec, state_vector  # noqa: E402
+from aerolearn.learning.policy import Model, Normaliser, PolicyConfig, PolicyNet, init_weights  # noqa: E402
+from aerolearn.learning.uncertainty import MCDropoutEstimator, pin_threads  # noqa: E402
 
 T = 1000
 BUDGET_MEDIAN_MS, BUDGET_P99_MS = 0.5, 1.0

@@ -40,14 +40,14 @@ for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from aerolearn.app import open_daemon  # noqa: E402
-from aerolearn.buffer import ReplayBuffer  # noqa: E402
-from aerolearn.service import Daemon, EpisodeSpec  # noqa: E402
-from aerolearn.session import run_phases, static_protocol  # noqa: E402
-from aerolearn.settings import AppConfig, load_settings  # noqa: E402
-from aerolearn.types import EpisodeKind  # noqa: E402
-from sitl.pad import PadConfig  # noqa: E402
-from sitl.starts import ring_starts  # noqa: E402
+from aerolearn.core.types import EpisodeKind  # noqa: E402
+from aerolearn.daemon.app import open_daemon  # noqa: E402
+from aerolearn.daemon.service import Daemon, EpisodeSpec  # noqa: E402
+from aerolearn.daemon.settings import AppConfig, load_settings  # noqa: E402
+from aerolearn.data.buffer import ReplayBuffer  # noqa: E402
+from aerolearn.experiments.session import run_phases, static_protocol  # noqa: E402
+from sitl.world.pad import PadConfig  # noqa: E402
+from sitl.world.starts import ring_starts  # noqa: E402
 
 
 def _lockstep_demos(cfg: AppConfig, root: Path) -> dict[str, float]:

@@ -23,10 +23,10 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from aerolearn.features import FeatureSpec  # noqa: E402
-from aerolearn.policy import Model  # noqa: E402
-from aerolearn.trainer import BackgroundTrainer, TrainerConfig  # noqa: E402
-from aerolearn.training import fit, validate  # noqa: E402
+from aerolearn.learning.features import FeatureSpec  # noqa: E402
+from aerolearn.learning.policy import Model  # noqa: E402
+from aerolearn.learning.trainer import BackgroundTrainer, TrainerConfig  # noqa: E402
+from aerolearn.learning.training import fit, validate  # noqa: E402
 
 N_SAMPLES, EPOCHS, BUDGET_S, TICK_S = 20_000, 10, 3.0, 0.02
 

@@ -24,7 +24,7 @@ from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from aerolearn.types import StartPose, VelocityCommand  # noqa: E402
+from aerolearn.core.types import StartPose, VelocityCommand  # noqa: E402
 from sitl.batched import BatchedSim  # noqa: E402
 from sitl.sim import SimConfig, Simulator  # noqa: E402
 

@@ -3,7 +3,7 @@
 The baselines fly through the *same action interface as the learned policy*: each tick they
 get a :class:`ControlInput` (pad relative to the vehicle in the heading frame, yaw,
 estimated altitude, velocity if known) and return a body-velocity / vertical-velocity /
-yaw-rate :class:`~aerolearn.types.VelocityCommand`. Like the paper's, they are designed for
+yaw-rate :class:`~aerolearn.core.types.VelocityCommand`. Like the paper's, they are designed for
 a *static* pad: no pad-velocity feedforward, so they lag a moving one.
 
 All three share one landing logic, :class:`GuidedLanding` (align over the pad, descend,
@@ -41,10 +41,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from aerolearn.config import check_positive, check_range
 from aerolearn.control.pidcore import DirtyDerivative
-from aerolearn.errors import ConfigError
-from aerolearn.types import TargetState, VehicleState, VelocityCommand
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import TargetState, VehicleState, VelocityCommand
 
 __all__ = [
     "BASELINES",

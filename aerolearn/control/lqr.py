@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.config import check_positive, check_range
 from aerolearn.control import GuidedLanding, LandingLogicConfig
+from aerolearn.core.config import check_positive, check_range
 
 
 @dataclass(frozen=True, slots=True)

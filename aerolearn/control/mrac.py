@@ -46,9 +46,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.config import check_positive, check_range
 from aerolearn.control import GuidedLanding, LandingLogicConfig
-from aerolearn.errors import ConfigError
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)

@@ -27,9 +27,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from aerolearn.config import check_positive
 from aerolearn.control import GuidedLanding, LandingLogicConfig
 from aerolearn.control.pidcore import Pid, PidGains
+from aerolearn.core.config import check_positive
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,8 +29,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from aerolearn.config import check_positive, check_range
-from aerolearn.errors import ConfigError
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,11 +51,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.config import check_positive, check_range
 from aerolearn.control import wrap_pi
 from aerolearn.control.pidcore import Pid, PidGains
-from aerolearn.errors import ConfigError
-from aerolearn.types import VelocityCommand
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import VelocityCommand
 
 GRAVITY_MPS2 = 9.80665
 

@@ -7,7 +7,7 @@ never imported on a laptop that uses the terminal sink. Every backend class is b
 ``pin_factory=`` for gpiozero).
 
 What the LEDs and buzzer *mean* is decided by the pure :mod:`aerolearn.cues.levels`; a sink
-only shows a :class:`~aerolearn.types.CueState`.
+only shows a :class:`~aerolearn.core.types.CueState`.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from aerolearn.config import check_choice, check_positive, check_range, load_backend
-from aerolearn.errors import ConfigError
-from aerolearn.types import CueState
+from aerolearn.core.config import check_choice, check_positive, check_range, load_backend
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import CueState
 
 CUE_SINKS: dict[str, str] = {
     "gpiozero": "aerolearn.cues.gpiozero_cues:GpioCueSink",

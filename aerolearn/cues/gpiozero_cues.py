@@ -13,8 +13,8 @@ from typing import Any
 
 from gpiozero import Buzzer, LEDBarGraph
 
+from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
-from aerolearn.types import CueState
 
 log = logging.getLogger(__name__)
 

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerolearn.config import check_increasing, check_positive, check_range
-from aerolearn.errors import ConfigError
-from aerolearn.types import CueState
+from aerolearn.core.config import check_increasing, check_positive, check_range
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import CueState
 
 
 @dataclass(frozen=True, slots=True)

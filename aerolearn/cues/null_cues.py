@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from aerolearn.types import CueState
+from aerolearn.core.types import CueState
 
 
 class NullCueSink:

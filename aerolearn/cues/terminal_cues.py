@@ -17,8 +17,8 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
+from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
-from aerolearn.types import CueState
 
 
 def render_line(cue: CueState, bar_width: int, full_scale: float) -> str:

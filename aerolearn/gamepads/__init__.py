@@ -6,7 +6,7 @@ scripted or simulated-pilot backends). Every backend class is built as
 ``Class(cfg, **deps)`` — ``deps`` are run-time objects a config file cannot hold (the
 script of the scripted pad, the truth feed of the simulated pilot, a fake pygame module).
 
-A gamepad reports *sticks*, not velocities: :class:`~aerolearn.types.GamepadState` holds
+A gamepad reports *sticks*, not velocities: :class:`~aerolearn.core.types.GamepadState` holds
 mapped, signed stick values in [-1, 1] and the authority trigger. Deadzone, expo and
 maximum rates are applied by :func:`aerolearn.gamepads.mapping.sticks_to_command` with
 ``GamepadConfig.shape``, the same shape the simulated pilot inverts.
@@ -17,9 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from aerolearn.config import check_choice, check_range, load_backend
+from aerolearn.core.config import check_choice, check_range, load_backend
+from aerolearn.core.types import GamepadState
 from aerolearn.gamepads.mapping import StickShape
-from aerolearn.types import GamepadState
 
 GAMEPADS: dict[str, str] = {
     "pygame": "aerolearn.gamepads.pygame_gamepad:PygameGamepad",

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from aerolearn.config import check_positive, check_range
-from aerolearn.types import GamepadState, VelocityCommand
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.types import GamepadState, VelocityCommand
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,7 @@
 
 Raw SDL joystick indices differ between pads, drivers and the pad's X/D mode switch, so
 they live in a TOML mapping file (``configs/gamepads/``), never in code. :func:`decode`
-turns raw axes/buttons/hats into a :class:`~aerolearn.types.GamepadState` through a
+turns raw axes/buttons/hats into a :class:`~aerolearn.core.types.GamepadState` through a
 :class:`PadMapping`; it is pure and tested without pygame. :class:`PygameGamepad` is the
 thin shell: it pumps only joystick events (non-blocking), reads the current axis values,
 marks the pad ``connected=False`` on JOYDEVICEREMOVED and re-opens it on JOYDEVICEADDED.
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from aerolearn.config import check_range, from_mapping, load_toml
-from aerolearn.errors import ConfigError, GamepadError
+from aerolearn.core.config import check_range, from_mapping, load_toml
+from aerolearn.core.errors import ConfigError, GamepadError
+from aerolearn.core.types import GamepadState
 from aerolearn.gamepads import GamepadConfig
-from aerolearn.types import GamepadState
 
 log = logging.getLogger(__name__)
 

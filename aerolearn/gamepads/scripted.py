@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
-from aerolearn.types import GamepadState
+from aerolearn.core.types import GamepadState
 
 
 class ScriptedGamepad:

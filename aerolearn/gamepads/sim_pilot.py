@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Literal
 
-from aerolearn.types import CueState, GamepadState
+from aerolearn.core.types import CueState, GamepadState
 from sitl.pilot import SimulatedPilot
 from sitl.state import TruthState
 

@@ -9,7 +9,13 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from aerolearn.types import LandingOutcome, StartPose, TargetState, VehicleState, VelocityCommand
+from aerolearn.core.types import (
+    LandingOutcome,
+    StartPose,
+    TargetState,
+    VehicleState,
+    VelocityCommand,
+)
 
 
 class Link(Protocol):

@@ -26,10 +26,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
-from aerolearn.clock import Clock
-from aerolearn.config import check_choice
-from aerolearn.errors import ConfigError, LinkError
-from aerolearn.types import TargetState
+from aerolearn.core.clock import Clock
+from aerolearn.core.config import check_choice
+from aerolearn.core.errors import ConfigError, LinkError
+from aerolearn.core.types import TargetState
 
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12

@@ -42,13 +42,10 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
-from aerolearn.clock import Clock
-from aerolearn.config import check_choice, check_positive, check_range
-from aerolearn.errors import ConfigError, LinkError
-from aerolearn.links.abandonable import call_abandonable
-from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
-from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
-from aerolearn.types import (
+from aerolearn.core.clock import Clock
+from aerolearn.core.config import check_choice, check_positive, check_range
+from aerolearn.core.errors import ConfigError, LinkError
+from aerolearn.core.types import (
     HOLD,
     LandingOutcome,
     StartPose,
@@ -56,6 +53,9 @@ from aerolearn.types import (
     VehicleState,
     VelocityCommand,
 )
+from aerolearn.links.abandonable import call_abandonable
+from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
+from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 
 T = TypeVar("T")
 

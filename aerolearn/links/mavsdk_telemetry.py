@@ -14,9 +14,9 @@ import json
 import math
 from typing import Any
 
-from aerolearn.clock import Clock
+from aerolearn.core.clock import Clock
+from aerolearn.core.types import TargetState, VehicleState
 from aerolearn.links.mavlink_target import VehiclePose, landing_target_to_heading
-from aerolearn.types import TargetState, VehicleState
 
 GRAVITY_MPS2 = 9.80665
 ON_GROUND = 1  # MAVSDK LandedState: 0 UNKNOWN, 1 ON_GROUND, 2 IN_AIR, 3 TAKING_OFF, 4 LANDING

@@ -15,10 +15,10 @@ import asyncio
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
-from aerolearn.clock import Clock, LockstepClock
-from aerolearn.config import check_positive, check_range
-from aerolearn.errors import LinkError
-from aerolearn.types import (
+from aerolearn.core.clock import Clock, LockstepClock
+from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.errors import LinkError
+from aerolearn.core.types import (
     HOLD,
     LandingOutcome,
     StartPose,

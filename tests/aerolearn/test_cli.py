@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from aerolearn.errors import ConfigError
-from aerolearn.settings import load_settings
+from aerolearn.core.errors import ConfigError
+from aerolearn.daemon.settings import load_settings
 
 BAD = {
     "unknown key": ("[trainer]\nepochz = 3\n", "trainer.epochz"),

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerolearn.app import open_daemon
-from aerolearn.session import PhaseResult, run_phases, static_protocol, summarise
-from aerolearn.settings import AppConfig, load_settings
+from aerolearn.daemon.app import open_daemon
+from aerolearn.daemon.settings import AppConfig, load_settings
+from aerolearn.experiments.session import PhaseResult, run_phases, static_protocol, summarise
 
 
 @pytest.fixture(scope="module")

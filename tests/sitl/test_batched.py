@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from aerolearn.types import StartPose, VelocityCommand
+from aerolearn.core.types import StartPose, VelocityCommand
 from sitl.batched import BatchedSim, clamp_velocity_array
 from sitl.inner_loop import InnerLoopConfig, clamp_velocity
 from sitl.sim import PadConfig, SimConfig, Simulator, WindConfig

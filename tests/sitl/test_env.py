@@ -11,8 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sitl
-from aerolearn.errors import ConfigError
-from aerolearn.types import StartPose
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import StartPose
 from sitl.env import EnvConfig, LandingEnv
 from sitl.sim import PadConfig, SimConfig
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from aerolearn.types import StartPose, VelocityCommand
+from aerolearn.core.types import StartPose, VelocityCommand
 from sitl.inner_loop import InnerLoopConfig, clamp_attitude, clamp_velocity
 from sitl.sim import SimConfig, Simulator, WindConfig
 

@@ -8,9 +8,9 @@ import io
 import numpy as np
 import pytest
 
-from aerolearn.errors import ConfigError
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import StartPose, VelocityCommand
 from aerolearn.gamepads.mapping import StickShape
-from aerolearn.types import StartPose, VelocityCommand
 from sitl.demo import run_demo
 from sitl.pilot import PilotConfig, SimulatedPilot
 from sitl.runner import RealTimeRunner, SimLike, fly_episode

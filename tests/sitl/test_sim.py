@@ -7,7 +7,7 @@ import statistics
 
 import pytest
 
-from aerolearn.types import StartPose, VelocityCommand
+from aerolearn.core.types import StartPose, VelocityCommand
 from sitl.sim import PadConfig, SensorConfig, SimConfig, Simulator, WindConfig
 
 CALM = WindConfig(mean_speed_mps=0.0, gust_std_mps=0.0, gust_std_vertical_mps=0.0)

@@ -18,10 +18,16 @@ from aerolearn.control import (
 )
 from aerolearn.control.lqr import LqrAxisConfig, LqrLandingConfig, discrete_model, lqr_gain
 from aerolearn.control.mrac import MracAxis, MracAxisConfig, MracLanding
-from aerolearn.errors import ConfigError
-from aerolearn.types import LandingOutcome, StartPose, TargetState, VehicleState, VelocityCommand
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import (
+    LandingOutcome,
+    StartPose,
+    TargetState,
+    VehicleState,
+    VelocityCommand,
+)
 from sitl.sim import PadConfig, SimConfig, Simulator
-from sitl.starts import ring_starts
+from sitl.world.starts import ring_starts
 
 # ---- pure tests (no simulator) ------------------------------------------------------------
 

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from aerolearn.config import from_mapping
 from aerolearn.control.pidcore import DirtyDerivative, Pid, PidGains
-from aerolearn.errors import ConfigError
+from aerolearn.core.config import from_mapping
+from aerolearn.core.errors import ConfigError
 
 
 def test_proportional_only_is_kp_times_error() -> None:

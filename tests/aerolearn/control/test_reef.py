@@ -18,8 +18,8 @@ from aerolearn.control.reef import (
     ReefVelocityController,
     hover_throttle_for,
 )
-from aerolearn.errors import ConfigError
-from aerolearn.types import StartPose, VelocityCommand
+from aerolearn.core.errors import ConfigError
+from aerolearn.core.types import StartPose, VelocityCommand
 from sitl.sim import PadConfig, SimConfig, Simulator
 
 HOLD = VelocityCommand()

@@ -1,0 +1,96 @@
+"""Composition root: build a :class:`~aerolearn.daemon.service.Daemon` from an :class:`AppConfig`.
+
+This is the only place that knows which backend classes exist; everything else talks to
+the Protocols. Hardware packages are imported by the registries only for the backends the
+configuration names.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from aerolearn.control import BASELINES
+from aerolearn.core.clock import Clock, LockstepClock, RealClock
+from aerolearn.core.errors import ConfigError
+from aerolearn.cues import make_cue_sink
+from aerolearn.daemon.service import Daemon
+from aerolearn.daemon.settings import AppConfig
+from aerolearn.data.recorder import Recorder
+from aerolearn.gamepads import make_gamepad
+from aerolearn.learning.policy_runtime import PolicyRuntime
+
+
+def pin_threads(n: int) -> None:
+    """One BLAS/torch thread by default: on 2 cores more threads made the batched forward
+    ~6× slower (DESIGN.md §8), and the trainer process needs the other core."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, str(n))
+    import torch
+
+    torch.set_num_threads(n)
+
+
+def _clock_for(cfg: AppConfig) -> Clock:
+    lockstep = cfg.link_type == "sim" and getattr(cfg.link, "pacing", "") == "lockstep"
+    return LockstepClock() if lockstep else RealClock()
+
+
+def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
+    if cfg.gamepad.type != "sim_pilot":
+        return make_gamepad(cfg.gamepad)
+    from sitl.pilot import SimulatedPilot
+
+    sim = getattr(link, "sim", None)
+    if sim is None:
+        raise ConfigError("gamepad.type", "'sim_pilot' needs the in-process simulator "
+                          "(link.type = 'sim'); use 'pygame' with a real link", source=cfg.source)
+    pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
+    return make_gamepad(cfg.gamepad, pilot=pilot, truth=sim.truth)
+
+
+@asynccontextmanager
+async def open_daemon(
+    cfg: AppConfig,
+    data_dir: str | Path | None = None,
+    *,
+    gamepad: Any = None,
+    cues: Any = None,
+) -> AsyncIterator[Daemon]:
+    """Build every part, recover the dataset, load the last good policy; close on exit.
+
+    ``gamepad`` / ``cues`` replace the configured backends (tests, tools)."""
+    pin_threads(cfg.run.torch_threads)
+    root = Path(data_dir or cfg.run.data_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    clock = _clock_for(cfg)
+    link_cfg_cls, link_cls = cfg.link_classes()
+    del link_cfg_cls
+    link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
+    gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
+    cues = cues if cues is not None else make_cue_sink(cfg.cues)
+    recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
+                             fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
+    policy = PolicyRuntime(cfg, root / "policies")
+    await policy.start()
+    baselines = {name: cls() for name, cls in BASELINES.items()}
+    daemon = Daemon(cfg, clock=clock, link=link, gamepad=gamepad, cues=cues,
+                    recorder=recorder, policy=policy, baselines=baselines)
+    bind = getattr(gamepad, "bind_cue", None)
+    if bind is not None:  # the simulated pilot watches the cue the daemon shows
+        bind(lambda: daemon.cue)
+    try:
+        await link.connect()
+        yield daemon
+    finally:
+        await policy.aclose()
+        await recorder.aclose()
+
+
+def with_overrides(cfg: AppConfig, **sections: Any) -> AppConfig:
+    """A copy of ``cfg`` with whole sections replaced (tests, CLI flags)."""
+    return replace(cfg, **sections)

@@ -1,0 +1,163 @@
+"""Episode bookkeeping of the daemon: what an episode is, what the tick counts, the record.
+
+Pure data and pure functions, so the tick in :mod:`aerolearn.daemon.service` stays a thin shell.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from aerolearn.control import ControlInput
+from aerolearn.core.types import (
+    NAN3,
+    NAN4,
+    CueState,
+    EpisodeKind,
+    LandingOutcome,
+    Sample,
+    Source,
+    StartPose,
+    VelocityCommand,
+)
+from aerolearn.daemon.arbiter import Decision
+from aerolearn.daemon.envelope import EnvelopeCounters
+from aerolearn.daemon.telemetry import Snapshot
+from aerolearn.data.recorder import EpisodeMeta
+from aerolearn.learning.features import FeatureSpec, state_vector
+from aerolearn.learning.uncertainty import Estimate
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass
+class TickCounters:
+    """What the tick path counted (shown in the summary, logged on shutdown)."""
+
+    ticks: int = 0
+    inference_misses: int = 0
+    missed_ticks: int = 0
+    envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode the session wants flown."""
+
+    kind: EpisodeKind
+    start: StartPose
+    seed: int
+    phase: str
+    pad: Any = None  # sitl PadConfig for SITL links, ignored elsewhere
+    pilot_mode: str = "off"  # demonstrate | supervise | off (simulated pilot only)
+    controller: str = "policy"  # policy | pid | lqr | mrac | human
+
+
+@dataclass
+class EpisodeStats:
+    """Per-episode figures gathered on the tick path (cheap running sums only)."""
+
+    spec: EpisodeSpec
+    index: int
+    ticks: int = 0
+    human_ticks: int = 0
+    uncertainty_sum: float = 0.0
+    uncertainty_n: int = 0
+    interventions: int = 0
+    intervention_s: float = 0.0
+    buzzer_ticks: int = 0
+    policy_version: int = -1
+    outcome: LandingOutcome | None = None
+    _human_prev: bool = False
+
+    @property
+    def mean_uncertainty(self) -> float:
+        """Mean MC-dropout uncertainty over the ticks the policy flew."""
+        return self.uncertainty_sum / self.uncertainty_n if self.uncertainty_n else math.nan
+
+    def account(self, source: Source, est: Estimate | None, dt_s: float, buzzer: bool) -> None:
+        """Add one tick: human segments inside autonomous episodes are interventions."""
+        self.ticks += 1
+        human = source == Source.HUMAN
+        demo = self.spec.kind == EpisodeKind.DEMONSTRATION
+        if human:
+            self.human_ticks += 1
+            if not demo:
+                self.intervention_s += dt_s
+                self.interventions += not self._human_prev
+        self._human_prev = human
+        if est is not None and not human:
+            self.uncertainty_sum += est.uncertainty
+            self.uncertainty_n += 1
+        self.buzzer_ticks += buzzer
+
+
+def make_sample(
+    now_s: float, ep: EpisodeStats, state: tuple[float, ...], cmd: VelocityCommand,
+    decision: Decision, est: Estimate | None, cue: CueState, version: int,
+    truth: tuple[Vec3, Vec3] | None,
+) -> Sample:
+    """The record of one tick (DESIGN.md §3); NaN where a value does not exist."""
+    veh_m, pad_m = truth if truth is not None else (NAN3, NAN3)
+    return Sample(
+        t_s=now_s, episode_index=ep.index, frame_index=ep.ticks, kind=ep.spec.kind,
+        source=decision.source, state=state, action=cmd.as_tuple(),
+        human_action=decision.human_action.as_tuple() if decision.human_action else NAN4,
+        policy_mean=est.mean if est is not None else NAN4,
+        policy_std=est.std if est is not None else NAN4,
+        uncertainty=est.uncertainty if est is not None else math.nan,
+        cue_leds=cue.leds, cue_buzzer=cue.buzzer, policy_version=version,
+        truth_vehicle_pos_ned_m=veh_m, truth_pad_pos_ned_m=pad_m,
+    )
+
+
+def estimate_outcome(
+    snap: Snapshot | None, t0_s: float, pad_size_m: float, base_square_m: float
+) -> LandingOutcome | None:
+    """The landing outcome as the daemon saw it: the last pad measurement, rotated from the
+    heading frame to NED (vehicle minus pad centre). None without a pad measurement."""
+    if snap is None or snap.vehicle is None or snap.target is None:
+        return None
+    v, (px, py, _) = snap.vehicle, snap.target.pad_rel_heading_m
+    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
+    x_m, y_m = -(c * px - s * py), -(s * px + c * py)
+    vn, ve, vd = v.vel_ned_mps
+    half, base = pad_size_m / 2, base_square_m / 2
+    return LandingOutcome(
+        landed=v.landed, on_pad=v.landed and abs(x_m) <= half and abs(y_m) <= half,
+        x_m=x_m, y_m=y_m, r_m=math.hypot(x_m, y_m),
+        touchdown_speed_mps=math.sqrt(vn * vn + ve * ve + vd * vd),
+        duration_s=v.t_s - t0_s, reason="touchdown (daemon estimate)" if v.landed else "ended",
+        in_base_square=v.landed and abs(x_m) <= base and abs(y_m) <= base,
+    )
+
+
+def state_of(snap: Snapshot, spec: FeatureSpec) -> tuple[float, ...] | None:
+    """The policy input of this tick, or None without fresh-enough vehicle and pad data."""
+    if snap.vehicle is None or snap.target is None or not snap.target.valid:
+        return None
+    return state_vector(
+        snap.target.pad_rel_heading_m, snap.vehicle.yaw_rad, snap.altitude_est_m, spec
+    )
+
+
+def control_input(snap: Snapshot) -> ControlInput:
+    """What a classical baseline sees: the link's states, with the filtered altitude."""
+    assert snap.vehicle is not None
+    return replace(ControlInput.from_states(snap.vehicle, snap.target),
+                   altitude_m=snap.altitude_est_m)
+
+
+def episode_meta(spec: EpisodeSpec, version: int) -> EpisodeMeta:
+    """What the dataset records about an episode when it begins."""
+    pad = spec.pad
+    if pad is None:
+        pad_summary = "unknown"
+    elif getattr(pad, "motion", "static") == "static":
+        pad_summary = "static"
+    else:
+        pad_summary = f"{pad.motion} {pad.speed_mps:.2f} m/s"
+    note = f"phase={spec.phase} controller={spec.controller} seed={spec.seed}"
+    return EpisodeMeta(start_pose=spec.start, pad_summary=pad_summary, policy_version=version,
+                       note=note)

@@ -1,0 +1,298 @@
+"""A PX4-like MAVLink 2 vehicle around the SITL simulator, paced against the wall clock.
+
+What MAVSDK, MAVProxy and QGroundControl need from a PX4 autopilot (DESIGN.md §5), on two
+UDP connections (the companion's and a ground station's, both loopback by default):
+HEARTBEAT with PX4 custom modes, ATTITUDE(_QUATERNION), LOCAL_POSITION_NED,
+GLOBAL_POSITION_INT, HIGHRES_IMU, DISTANCE_SENSOR (downward range = altitude above the
+surface below), LANDING_TARGET (the pad, from the sim's camera model, in MAV_FRAME_BODY_FRD),
+SYS_STATUS (all sensor bits incl. PREARM_CHECK), EXTENDED_SYS_STATE, HOME_POSITION,
+GPS_RAW_INT; COMMAND_ACK for every COMMAND_LONG/INT (UNSUPPORTED when unknown); a small
+parameter table; SET_POSITION_TARGET_LOCAL_NED velocity (body frame 8/12 or local 1) and
+position (local 1) setpoints.
+
+Timing is *vehicle time*: simulated time, which runs at ``speed_factor`` × the wall clock,
+like PX4 SITL with ``PX4_SIM_SPEED_FACTOR``. Every rate and timeout below (telemetry
+rates, COM_OF_LOSS_T, auto-disarm) is in vehicle time.
+
+Offboard failsafe (PX4's): a setpoint older than ``setpoint_stale_s`` (0.5 s, the 2 Hz
+rule) is no longer flown — the vehicle brakes to zero velocity; once the newest setpoint
+is older than COM_OF_LOSS_T the vehicle leaves OFFBOARD for HOLD (position hold), or LAND
+when COM_OBL_RC_ACT = 4; from that failsafe HOLD it lands after SIM_OBL_LAND_T (a SITL
+parameter standing in for PX4's later data-link-loss action; 0 = hold forever).
+
+Start: ``start_mode = "air"`` puts the vehicle armed and holding at the start pose (a pilot
+already took off: links attach). ``"ground"`` leaves it disarmed on the floor below the
+start; TAKEOFF re-starts the simulator there at ``takeoff_reset_alt_m`` (the simulator has
+no lift-off from the floor) and climbs to MIS_TAKEOFF_ALT. After a touchdown the vehicle
+disarms after COM_DISARM_LAND and a new take-off starts the next episode (seed + 1).
+
+Ignored and counted (``counters``): malformed datagrams, unknown ids, messages carrying our
+own system *and* component id, from system ids outside ``allowed_sysids``, or addressed to
+another system (a companion computer legitimately shares the vehicle's system id),
+setpoints with an unsupported frame/type_mask or non-finite values. Disarming in the air
+is refused even with the force code (the SITL never drops the vehicle).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from aerolearn.core.config import check_range
+from aerolearn.core.types import StartPose
+from aerolearn.links.mavlink_target import UdpMavlink, parse_udp_url
+from sitl.endpoints.px4_emulation import FlightLogic, LogicConfig, VehicleEvent
+from sitl.endpoints.px4_inputs import Snapshot, ground_snapshot, snapshot_from_sim
+from sitl.endpoints.px4_telemetry import TelemetryEncoder
+
+__all__ = ["MavlinkVehicle", "MavlinkVehicleConfig", "VehicleEvent"]
+
+DEFAULT_START = StartPose(north_m=0.0, east_m=-2.0, altitude_m=1.5, yaw_rad=0.0)
+
+
+@dataclass(frozen=True)
+class MavlinkVehicleConfig:
+    """The SITL MAVLink vehicle: connections, pacing and PX4 behaviour parameters."""
+
+    mavlink_url: str = "udpout:127.0.0.1:14540"  # companion (MAVSDK) connection
+    gcs_url: str = "udpout:127.0.0.1:14550"  # ground-station connection; "" = none
+    allow_remote: bool = False
+    system_id: int = 1
+    component_id: int = 1
+    allowed_sysids: tuple[int, ...] = ()  # empty = any sender (but our own sys+comp id)
+    speed_factor: float = 1.0  # vehicle time / wall time
+    physics_dt_s: float = 0.01  # simulator step per loop iteration (vehicle time)
+    fast_rate_hz: float = 50.0  # ATTITUDE*, LOCAL_POSITION_NED, HIGHRES_IMU
+    position_rate_hz: float = 10.0  # GLOBAL_POSITION_INT, DISTANCE_SENSOR
+    landing_target_rate_hz: float = 30.0  # 0 = do not send LANDING_TARGET
+    logic: LogicConfig = field(default_factory=LogicConfig)
+
+    def __post_init__(self) -> None:
+        parse_udp_url(self.mavlink_url, key="mavlink_url", allow_remote=self.allow_remote)
+        if self.gcs_url:
+            parse_udp_url(self.gcs_url, key="gcs_url", allow_remote=self.allow_remote)
+        check_range("system_id", self.system_id, 1, 254)
+        check_range("component_id", self.component_id, 1, 254)
+        for i, s in enumerate(self.allowed_sysids):
+            check_range(f"allowed_sysids[{i}]", s, 1, 255)
+        check_range("speed_factor", self.speed_factor, 0.05, 50.0)
+        check_range("physics_dt_s", self.physics_dt_s, 0.001, 0.05)
+        check_range("fast_rate_hz", self.fast_rate_hz, 1.0, 250.0)
+        check_range("position_rate_hz", self.position_rate_hz, 1.0, 100.0)
+        check_range("landing_target_rate_hz", self.landing_target_rate_hz, 0.0, 100.0)
+
+
+@dataclass(slots=True)
+class VehicleCounters:
+    """Traffic the vehicle ignored, by reason (wire-level counts are per endpoint)."""
+
+    foreign: int = 0  # from our own id, outside allowed_sysids, or addressed elsewhere
+    unsupported_setpoints: int = 0
+    bad_setpoints: int = 0  # non-finite values
+    commands: int = 0
+    unsupported_commands: int = 0
+    overruns: int = 0  # loop iterations that finished after their wall-clock deadline
+
+
+_TARGETED = ("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED", "PARAM_SET",
+             "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "SET_MODE")
+
+
+class MavlinkVehicle:
+    """Simulator + PX4 emulation + two MAVLink endpoints; ``run()`` until cancelled."""
+
+    def __init__(
+        self,
+        cfg: MavlinkVehicleConfig,
+        sim: Any,
+        *,
+        seed: int = 0,
+        start: StartPose = DEFAULT_START,
+        pad: Any = None,
+    ) -> None:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        self.cfg = cfg
+        self.sim = sim
+        self.counters = VehicleCounters()
+        self.logic = FlightLogic(cfg.logic, sim, seed=seed, start=start, pad=pad)
+        self.t_s = 0.0  # vehicle time
+        self._mav2 = mavlink2
+        self._enc = TelemetryEncoder(mavlink2, cfg.logic)
+        self.endpoints: list[UdpMavlink] = []
+        for key, url in (("mavlink_url", cfg.mavlink_url), ("gcs_url", cfg.gcs_url)):
+            if url:
+                mav = mavlink2.MAVLink(None, cfg.system_id, cfg.component_id)
+                ep = UdpMavlink(mav, parse_udp_url(url, key=key, allow_remote=cfg.allow_remote),
+                                _ignore)
+                ep.on_message = functools.partial(self._on_message, ep=ep)
+                self.endpoints.append(ep)
+        self._streams = self._default_streams()
+        self._next_due: dict[int, float] = {}
+        self._snapshot: Snapshot | None = None
+
+    @property
+    def events(self) -> tuple[VehicleEvent, ...]:
+        return tuple(self.logic.events)
+
+    # -- lifecycle ----------------------------------------------------------------------
+    async def run(self) -> None:
+        """Open the endpoints and fly, paced at ``speed_factor``, until cancelled."""
+        for ep in self.endpoints:
+            await ep.open()
+        try:
+            await self._loop()
+        finally:
+            for ep in self.endpoints:
+                ep.close()
+
+    async def _loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        dt = self.cfg.physics_dt_s
+        wall_dt = dt / self.cfg.speed_factor
+        t_wall = loop.time()
+        while True:
+            self.step(dt)
+            t_wall += wall_dt
+            delay = t_wall - loop.time()
+            if delay < 0:
+                self.counters.overruns += 1
+                if delay < -0.5:  # far behind (a stalled machine): stop trying to catch up
+                    t_wall = loop.time()
+            await asyncio.sleep(max(0.0, delay))
+
+    def step(self, dt_s: float) -> None:
+        """Advance the vehicle by ``dt_s`` of vehicle time and emit what is due."""
+        self.t_s += dt_s
+        self.logic.tick(self.t_s, dt_s)
+        self._snapshot = None
+        for msg_id, interval in self._streams.items():
+            if interval <= 0:
+                continue
+            due = self._next_due.get(msg_id, 0.0)
+            if self.t_s + 1e-9 >= due:
+                self._emit(msg_id)
+                self._next_due[msg_id] = max(due + interval, self.t_s)
+
+    # -- telemetry ----------------------------------------------------------------------
+    def _default_streams(self) -> dict[int, float]:
+        c = self.cfg
+        m = self._mav2
+        fast, pos = 1.0 / c.fast_rate_hz, 1.0 / c.position_rate_hz
+        lt = 1.0 / c.landing_target_rate_hz if c.landing_target_rate_hz > 0 else 0.0
+        return {
+            m.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+            m.MAVLINK_MSG_ID_SYS_STATUS: 0.5,
+            m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
+            m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
+            m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
+            m.MAVLINK_MSG_ID_ATTITUDE: fast,
+            m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: fast,
+            m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: fast,
+            m.MAVLINK_MSG_ID_HIGHRES_IMU: fast,
+            m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: pos,
+            m.MAVLINK_MSG_ID_DISTANCE_SENSOR: pos,
+            m.MAVLINK_MSG_ID_LANDING_TARGET: lt,
+        }
+
+    def snapshot(self) -> Snapshot:
+        if self._snapshot is None:
+            lg = self.logic
+            self._snapshot = (snapshot_from_sim(self.sim) if lg.sim_active
+                              else ground_snapshot(lg.ground_ned_m, lg.ground_yaw_rad))
+        return self._snapshot
+
+    def _emit(self, msg_id: int, only: UdpMavlink | None = None) -> bool:
+        msg = self._enc.encode(msg_id, self.t_s, self.snapshot(), self.logic)
+        if msg is None:
+            return False
+        for ep in self.endpoints if only is None else (only,):
+            ep.send(msg)
+        return True
+
+    # -- receiving ----------------------------------------------------------------------
+    def _on_message(self, msg: Any, ep: UdpMavlink) -> None:
+        if not self._accept(msg):
+            self.counters.foreign += 1
+            return
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._on_command(msg, ep)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            verdict = self.logic.on_setpoint(msg, self.t_s)
+            if verdict == "unsupported":
+                self.counters.unsupported_setpoints += 1
+            elif verdict == "bad":
+                self.counters.bad_setpoints += 1
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            for reply in self._enc.param_replies(msg, self.logic):
+                ep.send(reply)
+        elif kind == "SET_MODE":  # legacy mode change (some ground stations)
+            main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            self.logic.on_command(176, (float(msg.base_mode), main, sub) + (math.nan,) * 4,
+                                  self.t_s)
+        elif kind == "PING" and msg.target_system == 0:
+            ep.send(self._mav2.MAVLink_ping_message(msg.time_usec, msg.seq,
+                                                    msg.get_srcSystem(), msg.get_srcComponent()))
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            ep.send(self._mav2.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
+
+    def _accept(self, msg: Any) -> bool:
+        src = msg.get_srcSystem()
+        if (src, msg.get_srcComponent()) == (self.cfg.system_id, self.cfg.component_id):
+            return False  # our own id: a loop or an impostor (a companion shares only the sysid)
+        if self.cfg.allowed_sysids and src not in self.cfg.allowed_sysids:
+            return False
+        if msg.get_type() in _TARGETED:
+            target = getattr(msg, "target_system", 0)
+            return target in (0, self.cfg.system_id)
+        return True
+
+    def _on_command(self, msg: Any, ep: UdpMavlink) -> None:
+        self.counters.commands += 1
+        m = self._mav2
+        if msg.get_type() == "COMMAND_LONG":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4,
+                      msg.param5, msg.param6, msg.param7)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4,
+                      float(msg.x), float(msg.y), msg.z)
+        cmd = msg.command
+        if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(params)
+        elif cmd in (m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            wanted = m.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd != m.MAV_CMD_REQUEST_MESSAGE \
+                else _as_int(params[0])
+            result = m.MAV_RESULT_ACCEPTED if wanted is not None and \
+                self._emit(wanted, only=ep) else m.MAV_RESULT_DENIED
+        else:
+            result = self.logic.on_command(cmd, params, self.t_s)
+        if result == m.MAV_RESULT_UNSUPPORTED:
+            self.counters.unsupported_commands += 1
+        ep.send(m.MAVLink_command_ack_message(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _set_interval(self, params: tuple[float, ...]) -> int:
+        m = self._mav2
+        msg_id, interval_us = _as_int(params[0]), params[1]
+        if msg_id is None or msg_id not in self._streams or not math.isfinite(interval_us):
+            return int(m.MAV_RESULT_DENIED)
+        if interval_us < 0:
+            self._streams[msg_id] = 0.0
+        elif interval_us == 0:
+            self._streams[msg_id] = self._default_streams()[msg_id]
+        else:
+            self._streams[msg_id] = max(interval_us * 1e-6, self.cfg.physics_dt_s)
+        self._next_due[msg_id] = self.t_s
+        return int(m.MAV_RESULT_ACCEPTED)
+
+
+def _as_int(x: float) -> int | None:
+    return int(x) if math.isfinite(x) else None
+
+
+def _ignore(msg: Any) -> None:
+    return None
