@@ -19,8 +19,6 @@ import numpy as np
 from aerolearn.core.types import LandingOutcome, StartPose
 from sitl.inner_loop import attitude_command, make_gains, rate_loop, velocity_loop
 from sitl.physics.dynamics import (
-    ARRAY,
-    GRAVITY_MPS2,
     lowest_foot_height,
     make_plant,
     rotation,
@@ -29,6 +27,7 @@ from sitl.physics.dynamics import (
     yaw_of,
 )
 from sitl.physics.params import load_vehicle, resolve_path
+from sitl.physics.plant import ARRAY, GRAVITY_MPS2
 from sitl.physics.wind import gust_coeffs, gust_step, initial_gust, mean_wind_ned
 from sitl.sim import SimConfig
 from sitl.world.pad import PadConfig, PadTrack, landing_outcome

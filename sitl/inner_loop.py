@@ -27,8 +27,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from aerolearn.core.config import check_positive, check_range
-from sitl.physics.dynamics import GRAVITY_MPS2, quat_from_euler
+from sitl.physics.dynamics import quat_from_euler
 from sitl.physics.params import ROTOR_SPINS, VehicleParams
+from sitl.physics.plant import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)

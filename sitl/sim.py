@@ -42,9 +42,6 @@ from sitl.inner_loop import (
     velocity_loop,
 )
 from sitl.physics.dynamics import (
-    GRAVITY_MPS2,
-    SCALAR,
-    State,
     lowest_foot_height,
     make_plant,
     rotation,
@@ -53,6 +50,7 @@ from sitl.physics.dynamics import (
     yaw_of,
 )
 from sitl.physics.params import VehicleParams, load_vehicle, resolve_path
+from sitl.physics.plant import GRAVITY_MPS2, SCALAR, State
 from sitl.physics.wind import WindConfig, gust_coeffs, gust_step, initial_gust, mean_wind_ned
 from sitl.state import ImuSample, TruthState
 from sitl.world.pad import PadConfig, PadTrack, landing_outcome, surface_height

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.control import GuidedLanding, LandingLogicConfig
+from aerolearn.control.landing import GuidedLanding, LandingLogicConfig
 from aerolearn.core.config import check_positive, check_range
 
 

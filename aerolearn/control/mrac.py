@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.control import GuidedLanding, LandingLogicConfig
+from aerolearn.control.landing import GuidedLanding, LandingLogicConfig
 from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.errors import ConfigError
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from aerolearn.control import GuidedLanding, LandingLogicConfig
+from aerolearn.control.landing import GuidedLanding, LandingLogicConfig
 from aerolearn.control.pidcore import Pid, PidGains
 from aerolearn.core.config import check_positive
 

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from aerolearn.control import wrap_pi
+from aerolearn.control.landing import wrap_pi
 from aerolearn.control.pidcore import Pid, PidGains
 from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.errors import ConfigError

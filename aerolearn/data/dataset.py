@@ -25,7 +25,6 @@ The read-only summary (``aerolearn dataset info``) is in :mod:`aerolearn.data.da
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import math
 import typing
@@ -375,11 +374,3 @@ class DatasetWriter:
         info = json.dumps(info_json(recs, self.state_names, self.fps), indent=2).encode()
         atomic_write(self.io, self.root / "meta" / "info.json", info)
 
-
-def __getattr__(name: str) -> Any:
-    """``DatasetInfo`` and ``dataset_info`` live in :mod:`aerolearn.data.dataset_info`; loaded on
-    first use so that they stay importable from here without an import cycle."""
-    if name in ("DatasetInfo", "dataset_info"):
-        summary = importlib.import_module("aerolearn.data.dataset_info")
-        return getattr(summary, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -15,20 +15,32 @@ import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from aerolearn.core.types import EpisodeKind
 from aerolearn.learning.checkpoint import Checkpoint, DataSummary, PolicyStore
+from aerolearn.learning.features import FeatureSpec
+from aerolearn.learning.policy import PolicyConfig
 from aerolearn.learning.trainer import BackgroundTrainer, TrainerConfig
 from aerolearn.learning.uncertainty import Estimate, MCDropoutEstimator
 
 if TYPE_CHECKING:
-    from aerolearn.daemon.settings import AppConfig
     from aerolearn.data.buffer import ReplayBuffer
 
 log = logging.getLogger("aerolearn.policy")
+
+
+class LearningSettings(Protocol):
+    """The part of the daemon's settings the runtime reads (the daemon's ``AppConfig``)."""
+
+    @property
+    def policy(self) -> PolicyConfig: ...
+    @property
+    def features(self) -> FeatureSpec: ...
+    @property
+    def trainer(self) -> TrainerConfig: ...
 
 
 @dataclass(frozen=True)
@@ -55,7 +67,7 @@ class TrainingReport:
 class PolicyRuntime:
     """Estimator + store + trainer (see module docstring)."""
 
-    def __init__(self, cfg: AppConfig, store_dir: str | Path) -> None:
+    def __init__(self, cfg: LearningSettings, store_dir: str | Path) -> None:
         self.cfg = cfg
         self.store = PolicyStore(store_dir, cfg.policy, cfg.features)
         self.trainer_cfg: TrainerConfig = cfg.trainer

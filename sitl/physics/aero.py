@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from sitl.world.pad import surface_height
 
 if TYPE_CHECKING:
-    from sitl.physics.dynamics import Plant, State
+    from sitl.physics.plant import Plant, State
 
 
 def ground_effect_ratio(ops: Any, radius_m: float, height_m: Any) -> Any:

@@ -16,6 +16,7 @@ from typing import Any
 
 from aerolearn.core.config import check_positive, check_range, from_mapping, load_toml
 from aerolearn.core.errors import ConfigError
+from sitl.physics.plant import GRAVITY_MPS2
 
 #: field name -> unit that the TOML entry must declare
 UNITS: dict[str, str] = {
@@ -77,7 +78,6 @@ class VehicleParams:
     @property
     def hover_omega_rad_s(self) -> float:
         """Rotor speed at which four rotors out of ground effect carry the nominal weight."""
-        from sitl.physics.dynamics import GRAVITY_MPS2
 
         return math.sqrt(self.mass_kg * GRAVITY_MPS2 / (4.0 * self.thrust_coeff_n_s2))
 

@@ -14,12 +14,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 from aerolearn.core.types import CueState
-
-if TYPE_CHECKING:  # annotations only: sitl.pilot imports this module at run time
-    from sitl.pilot.pilot import PilotConfig, PilotView
+from sitl.pilot.config import PilotConfig, PilotView
 
 INF = math.inf
 
