@@ -137,6 +137,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     for e in vehicle.events:
         print(f"  t={e.t_s:8.2f} s  {e.kind:10s} {e.detail}")
+    drops = getattr(vehicle, "drop_summary", lambda: "")()
+    print(f"  ignored or refused: {drops or 'nothing'}")
     return 0
 
 

@@ -91,11 +91,15 @@ class VehicleCounters:
 
     foreign: int = 0  # from our own id, outside allowed_sysids, or addressed elsewhere
     unsupported_setpoints: int = 0
-    bad_setpoints: int = 0  # non-finite values
+    bad_setpoints: int = 0  # non-finite or out-of-range values
     commands: int = 0
     unsupported_commands: int = 0
     overruns: int = 0  # loop iterations that finished after their wall-clock deadline
+    denied_commands: int = 0  # out-of-range command parameters (message interval, ...)
 
+
+MAX_INTERVAL_US = 60e6  # a stream slower than once a minute is a unit error
+COUNTER_REPORT_S = 5.0  # vehicle time between drop-count STATUSTEXTs (sent only on change)
 
 _TARGETED = ("COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED", "PARAM_SET",
              "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "SET_MODE")
@@ -133,6 +137,8 @@ class MavlinkVehicle:
         self._streams = self._default_streams()
         self._next_due: dict[int, float] = {}
         self._snapshot: Snapshot | None = None
+        self._reported = ""
+        self._next_report_s = COUNTER_REPORT_S
 
     @property
     def events(self) -> tuple[VehicleEvent, ...]:
@@ -176,6 +182,29 @@ class MavlinkVehicle:
             if self.t_s + 1e-9 >= due:
                 self._emit(msg_id)
                 self._next_due[msg_id] = max(due + interval, self.t_s)
+        if self.t_s >= self._next_report_s:
+            self._next_report_s = self.t_s + COUNTER_REPORT_S
+            self._report_drops()
+
+    def drop_summary(self) -> str:
+        """One line of what was ignored or refused, vehicle and wire level ("" if nothing)."""
+        c = self.counters
+        parts = {"foreign": c.foreign, "unsupported_sp": c.unsupported_setpoints,
+                 "bad_sp": c.bad_setpoints, "unsupported_cmd": c.unsupported_commands,
+                 "denied_cmd": c.denied_commands}
+        for key in ("malformed", "unknown", "send_errors"):
+            parts[key] = sum(getattr(ep.counters, key) for ep in self.endpoints)
+        return " ".join(f"{k}={v}" for k, v in parts.items() if v)
+
+    def _report_drops(self) -> None:
+        """A STATUSTEXT to every peer when the drop counts changed: visible in any GCS."""
+        line = self.drop_summary()
+        if line and line != self._reported:
+            self._reported = line
+            text = f"sitl drops: {line}"[:50].encode()
+            msg = self._mav2.MAVLink_statustext_message(self._mav2.MAV_SEVERITY_NOTICE, text)
+            for ep in self.endpoints:
+                ep.send(msg)
 
     # -- telemetry ----------------------------------------------------------------------
     def _default_streams(self) -> dict[int, float]:
@@ -276,9 +305,15 @@ class MavlinkVehicle:
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _set_interval(self, params: tuple[float, ...]) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; intervals over a minute, and a HEARTBEAT slower than
+        1 Hz or stopped, are denied: peers detect link loss from the heartbeat."""
         m = self._mav2
         msg_id, interval_us = _as_int(params[0]), params[1]
         if msg_id is None or msg_id not in self._streams or not math.isfinite(interval_us):
+            return int(m.MAV_RESULT_DENIED)
+        if interval_us > MAX_INTERVAL_US or (msg_id == m.MAVLINK_MSG_ID_HEARTBEAT and not (
+                0 <= interval_us <= 1e6)):
+            self.counters.denied_commands += 1
             return int(m.MAV_RESULT_DENIED)
         if interval_us < 0:
             self._streams[msg_id] = 0.0

@@ -27,6 +27,7 @@ from sitl.endpoints.px4_inputs import Setpoint, decode_setpoint
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
 # MAV_CMD values handled here
 CMD_NAV_LAND, CMD_NAV_TAKEOFF, CMD_DO_SET_MODE, CMD_ARM_DISARM = 21, 22, 176, 400
+MAX_TAKEOFF_ALT_M = 120.0  # above home; the usual legal ceiling for small UAS
 
 
 class Mode(enum.Enum):
@@ -307,6 +308,9 @@ class FlightLogic:
         if not self.armed or self.flying:
             return DENIED
         alt = p7_amsl_m - self.cfg.home_alt_m if math.isfinite(p7_amsl_m) else self.takeoff_alt()
+        if not 0.0 < alt <= MAX_TAKEOFF_ALT_M:  # 1e30 m AMSL is a unit error, not a target
+            self.event("denied", f"takeoff altitude {alt:.3g} m outside (0, {MAX_TAKEOFF_ALT_M}]")
+            return DENIED
         s = self.start
         start = StartPose(s.north_m, s.east_m, self.cfg.takeoff_reset_alt_m, s.yaw_rad)
         self.sim.reset(seed=self.seed + self.episode, start=start, pad=self.pad)

@@ -27,17 +27,28 @@ class Setpoint:
 _POS, _VEL, _ACC = 0b111, 0b111000, 0b111000000
 _YAW, _YAW_RATE = 1024, 2048
 
+# Range limits on what a setpoint may ask for: finite but absurd values (1e30) are refused
+# like NaN ("bad") instead of flown. Generous for any multirotor this SITL models.
+MAX_POSITION_M = 1000.0  # from the local origin
+MAX_SPEED_MPS = 30.0  # per axis
+MAX_YAW_RATE_RAD_S = 20.0
+MAX_YAW_RAD = 10.0  # a heading beyond ±10 rad (±3 turns) is a unit error, not a heading
+
 
 def decode_setpoint(
     t_s: float, frame: int, type_mask: int, pos: tuple[float, float, float],
     vel: tuple[float, float, float], yaw: float, yaw_rate: float,
 ) -> Setpoint | Literal["unsupported", "bad"]:
-    """Velocity (frame 1 local NED, 8 BODY_NED, 12 BODY_FRD) or position (frame 1) only."""
+    """Velocity (frame 1 local NED, 8 BODY_NED) or position (frame 1) only, as PX4 accepts.
+
+    Frame 12 (BODY_FRD) is "unsupported": real PX4 (main, 2026-03) rejects it. Non-finite or
+    out-of-range values (``MAX_*`` above) are "bad".
+    """
     use_yaw_rate = not type_mask & _YAW_RATE
     use_yaw = not use_yaw_rate and not type_mask & _YAW
     if type_mask & _ACC != _ACC:
         return "unsupported"
-    if type_mask & _POS == _POS and not type_mask & _VEL and frame in (1, 8, 12):
+    if type_mask & _POS == _POS and not type_mask & _VEL and frame in (1, 8):
         kind: Literal["velocity_body", "velocity_ned", "position_ned"] = (
             "velocity_ned" if frame == 1 else "velocity_body")
         xyz = vel
@@ -47,6 +58,10 @@ def decode_setpoint(
         return "unsupported"
     used = list(xyz) + ([yaw] if use_yaw else []) + ([yaw_rate] if use_yaw_rate else [])
     if not all(math.isfinite(v) for v in used):
+        return "bad"
+    limit = MAX_POSITION_M if kind == "position_ned" else MAX_SPEED_MPS
+    if any(abs(v) > limit for v in xyz) or (use_yaw and abs(yaw) > MAX_YAW_RAD) or (
+            use_yaw_rate and abs(yaw_rate) > MAX_YAW_RATE_RAD_S):
         return "bad"
     return Setpoint(t_s, kind, xyz, yaw if use_yaw else None,
                     yaw_rate if use_yaw_rate else None)
