@@ -61,6 +61,16 @@ def _parser() -> argparse.ArgumentParser:
 
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
     plot.add_argument("dir")
+
+    ev = sub.add_parser("evaluate", help="Monte-Carlo evaluation of a policy on the batched SITL")
+    ev.add_argument("policies", help="policy store folder (the newest good version flies)")
+    ev.add_argument("--config", default="configs/sitl.toml", help="settings (default: %(default)s)")
+    ev.add_argument("--n", type=int, default=1000, help="starts (default: %(default)s)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the starts (default: 0)")
+    ev.add_argument("--pad", choices=["static", "moving"], default="static",
+                    help="pad motion (default: %(default)s)")
+    ev.add_argument("--baselines", default="", help="also fly these, e.g. pid,lqr,mrac")
+    ev.add_argument("--serial", action="store_true", help="one scalar SITL per start (slow)")
     return p
 
 
@@ -118,6 +128,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         from aerolearn.experiments.plots import cmd_plot
 
         return cmd_plot(args.dir)
+    if args.cmd == "evaluate":
+        from aerolearn.experiments.evaluate import cmd_evaluate
+
+        return cmd_evaluate(args.policies, args.config, n=args.n, seed=args.seed,
+                            pad_motion=args.pad, serial=args.serial,
+                            baselines=[b for b in args.baselines.split(",") if b])
     raise AssertionError(args.cmd)
 
 

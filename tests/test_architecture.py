@@ -48,7 +48,7 @@ RULES: dict[str, tuple[str, ...]] = {
     # the composition root and its settings build the simulated pilot when configured
     "aerolearn.daemon.app": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
     "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
-    "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_BASE),
+    "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_SIM),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),
     "aerolearn.commands": ("aerolearn",),
     "sitl": (),  # the package face registers the Gymnasium env by name only

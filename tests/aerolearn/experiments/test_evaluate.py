@@ -1,0 +1,106 @@
+"""Monte-Carlo evaluation: the batched fleet flies what the serial fleet flies, and lands."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aerolearn.control import BASELINES
+from aerolearn.daemon.envelope import EnvelopeConfig
+from aerolearn.experiments.evaluate import (
+    BatchedFleet,
+    ScalarFleet,
+    baseline_actor,
+    fly,
+    policy_actor,
+    policy_inputs,
+    summarise,
+)
+from aerolearn.learning.features import FeatureSpec, state_vector
+from aerolearn.learning.policy import Model, PolicyConfig
+from aerolearn.learning.training import fit
+from sitl.sim import PadConfig, SimConfig, WindConfig
+from sitl.world.starts import ring_starts
+
+CALM = SimConfig(wind=WindConfig(mean_speed_mps=0.0, gust_std_mps=0.0,
+                                 gust_std_vertical_mps=0.0), max_episode_s=30.0)
+STATIC = PadConfig(motion="static")
+
+
+def expert(x: np.ndarray) -> np.ndarray:
+    """A simple landing law over (pad x fwd, pad y right, altitude): seek, then descend."""
+    fwd, right, alt = x[:, 0], x[:, 1], x[:, 2]
+    d = np.hypot(fwd, right)
+    down = np.where(d < 0.3, np.minimum(0.5, 0.4 * alt + 0.1), 0.0)
+    return np.stack([np.clip(0.8 * fwd, -1, 1), np.clip(0.8 * right, -1, 1), down,
+                     np.zeros_like(d)], axis=1)
+
+
+@pytest.fixture(scope="module")
+def model() -> Model:
+    rng = np.random.default_rng(0)
+    x = np.stack([rng.uniform(-3, 3, 6000), rng.uniform(-3, 3, 6000),
+                  rng.uniform(0.05, 2.5, 6000)], axis=1)
+    cfg = PolicyConfig()
+    res = fit(None, x, expert(x), config=cfg, epochs=15, lr=1e-3, seed=0)
+    assert res.finite and res.weights is not None and res.normaliser is not None
+    return Model(cfg, res.weights, res.normaliser)
+
+
+def test_policy_inputs_match_the_daemons_state_vector() -> None:
+    fleet = BatchedFleet(CALM, ring_starts(3, 5), 0, STATIC)
+    obs = fleet.observe()
+    for enc in ("none", "sincos", "raw"):
+        spec = FeatureSpec(yaw_encoding=enc)  # type: ignore[arg-type]
+        rows = policy_inputs(obs, spec)
+        for i in range(5):
+            ref = state_vector(obs.pad_rel_heading_m[i], obs.yaw_rad[i], obs.altitude_m[i], spec)
+            np.testing.assert_allclose(rows[i], ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("who", ["policy", "pid"])
+def test_batched_outcomes_agree_with_the_serial_path(model: Model, who: str) -> None:
+    """Same starts, same actor, same envelope: outcomes equal to 1e-6 m (rounding only)."""
+    starts = ring_starts(11, 6)
+    env = EnvelopeConfig()
+
+    def actor(n: int):  # type: ignore[no-untyped-def]
+        return (policy_actor(model, FeatureSpec()) if who == "policy"
+                else baseline_actor(BASELINES["pid"], n))
+
+    batched = fly(BatchedFleet(CALM, starts, 0, STATIC), actor(6), env)
+    serial = fly(ScalarFleet(CALM, starts, 0, STATIC), actor(6), env)
+    assert all(o is not None for o in batched)
+    for b, s in zip(batched, serial, strict=True):
+        assert b is not None and s is not None
+        assert (b.reason, b.landed, b.on_pad) == (s.reason, s.landed, s.on_pad)
+        assert b.x_m == pytest.approx(s.x_m, abs=1e-6) and b.y_m == pytest.approx(s.y_m, abs=1e-6)
+        assert b.duration_s == pytest.approx(s.duration_s, abs=1e-9)
+
+
+def test_the_policy_and_the_baselines_land_from_many_starts(model: Model) -> None:
+    starts = ring_starts(5, 32)
+    for name, make in (("policy", lambda n: policy_actor(model, FeatureSpec())),
+                       ("lqr", lambda n: baseline_actor(BASELINES["lqr"], n))):
+        s = summarise(name, fly(BatchedFleet(CALM, starts, 2, STATIC), make(32),
+                                EnvelopeConfig()), 0.0)
+        assert s.n == 32 and s.on_pad >= 30, s
+        assert math.isfinite(s.mean_r_cm) and s.mean_r_cm < 15.0, s
+
+
+def test_the_vectorised_envelope_equals_the_daemons(model: Model) -> None:
+    from aerolearn.experiments.evaluate import Observations, enveloped, enveloped_serial
+
+    rng = np.random.default_rng(4)
+    n = 4000
+    pos = np.stack([rng.uniform(-8, 8, n), rng.uniform(-8, 8, n), rng.uniform(-7, 0, n)], 1)
+    alt = np.where(rng.random(n) < 0.05, np.nan, -pos[:, 2] + rng.uniform(-0.2, 0.2, n))
+    obs = Observations(0.0, np.zeros((n, 3)), rng.uniform(-4, 4, n), alt, pos,
+                       rng.normal(0, 1, (n, 3)))
+    cmd = rng.normal(0, 1.5, (n, 4))
+    cmd[rng.random(n) < 0.03, rng.integers(0, 4)] = np.nan
+    for cfg in (EnvelopeConfig(), EnvelopeConfig(descend_outside_fence=True, home_north_m=1.0)):
+        np.testing.assert_allclose(enveloped(cmd, obs, cfg), enveloped_serial(cmd, obs, cfg),
+                                   rtol=0, atol=1e-12)
