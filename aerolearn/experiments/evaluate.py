@@ -214,7 +214,7 @@ def enveloped(cmd: Arr, obs: Observations, cfg: EnvelopeConfig) -> Arr:
     :func:`enveloped_serial` on random and edge-case rows.
     """
     c = np.asarray(cmd, dtype=np.float64)
-    bad: NDArray[np.bool_] = ~np.isfinite(c).all(axis=1)
+    bad = np.asarray(~np.isfinite(c).all(axis=1), dtype=bool)
     c = np.where(bad[:, None], 0.0, c)
     f, r = c[:, 0], c[:, 1]
     vmax = cfg.max_horizontal_mps
