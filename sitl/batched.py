@@ -21,6 +21,7 @@ from sitl.inner_loop import attitude_command, make_gains, rate_loop, velocity_lo
 from sitl.physics.dynamics import (
     lowest_foot_height,
     make_plant,
+    pad_side_impact,
     rotation,
     step,
     trimmed_hover,
@@ -29,10 +30,11 @@ from sitl.physics.dynamics import (
 from sitl.physics.params import load_vehicle, resolve_path
 from sitl.physics.plant import ARRAY, GRAVITY_MPS2
 from sitl.physics.wind import gust_coeffs, gust_step, initial_gust, mean_wind_ned
-from sitl.sim import SimConfig
+from sitl.sim import SimConfig, check_step
 from sitl.world.pad import PadConfig, PadTrack, landing_outcome
 
-REASONS = ("", "touchdown", "crash", "geofence", "timeout")  # index = reason code
+REASONS = ("", "touchdown", "crash", "geofence", "timeout",
+           "pad_side_collision")  # index = reason code
 
 
 def clamp_velocity_array(cfg: Any, cmd: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -120,13 +122,20 @@ class BatchedSim:
 
     # ---- stepping ---------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
-        """Advance every vehicle by ``dt_s`` in whole physics steps; finished ones stay put."""
-        if not dt_s >= 0.0:
-            raise ValueError(f"dt_s must be >= 0, got {dt_s!r}")
-        self._t_req += dt_s
-        target = int(self._t_req * self.cfg.physics_hz + 1e-6)
-        for _ in range(target - self._k):
+        """Advance every vehicle by ``dt_s`` in whole physics steps; finished ones stay put.
+
+        ``dt_s`` is checked as :meth:`Simulator.step` does, before any state changes.
+        """
+        t_req = self._t_req + check_step(dt_s)
+        target = int(t_req * self.cfg.physics_hz + 1e-6)
+        self._t_req = t_req
+        while self._k < target and not self.done.all():
             self._one_step()
+        if self._k < target:  # all finished: the clock and the pad go on
+            self._k = target
+            self._pad_ne = self._track.state(target * self._h)
+            self._padt = self._pad_tuple()
+            self._s = self._ride(self._s)
 
     def _one_step(self) -> None:
         ops, g, k, (dv, dr, dw) = ARRAY, self._gains, self._k, self._div
@@ -156,7 +165,7 @@ class BatchedSim:
             new = tuple(np.where(done, a, b) for a, b in zip(s, new, strict=True))
             new = self._ride(new)
         self._s = new
-        self._check(k * self._h, done)
+        self._check(k * self._h, done, s)
 
     def _ride(self, s: tuple[Any, ...]) -> tuple[Any, ...]:
         """Vehicles landed on the pad move with it."""
@@ -167,7 +176,7 @@ class BatchedSim:
         return (np.where(c, pn + self._carry[:, 0], s[0]), np.where(c, pe + self._carry[:, 1],
                 s[1]), s[2], np.where(c, vn, s[3]), np.where(c, ve, s[4]), *s[5:])
 
-    def _check(self, t: float, was_done: np.ndarray) -> None:
+    def _check(self, t: float, was_done: np.ndarray, prev: tuple[Any, ...]) -> None:
         """Classify vehicles whose episode ends at this step (same rules as the scalar SITL)."""
         s, cfg = self._s, self.cfg
         tilt = 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8]) < math.cos(cfg.crash_tilt_rad)
@@ -178,6 +187,8 @@ class BatchedSim:
                          else 0).astype(np.int8)
         new = (code != 0) & ~was_done
         if new.any():
+            side = pad_side_impact(ARRAY, self._plant, s, prev, self._padt)
+            code = np.where((code == 1) & side, 5, code).astype(np.int8)
             self._finish(np.flatnonzero(new), code, t)
 
     def _finish(self, idx: np.ndarray, code: np.ndarray, t: float) -> None:
@@ -193,11 +204,13 @@ class BatchedSim:
         speed = np.where((c == 3) | (c == 4), np.nan, speed)
         self.reason_code[idx] = c
         self._end[idx] = np.stack([rn, re, speed, np.full(len(idx), t)], axis=1)
-        landed = c == 1
-        li = idx[landed]
-        s[3][li], s[4][li], s[5][li] = svn[landed], sve[landed], 0.0
-        for j in (10, 11, 12):
-            s[j][li] = 0.0
+        landed = c == 1  # stopped by a surface: at rest, a landed one at its surface's speed
+        stop = landed | (c == 2) | (c == 5)  # sitl.sim.STOPPED
+        si = idx[stop]
+        s[3][si] = np.where(landed[stop], svn[stop], 0.0)
+        s[4][si] = np.where(landed[stop], sve[stop], 0.0)
+        for j in (5, 10, 11, 12):
+            s[j][si] = 0.0
         carried = idx[landed & over]
         self._carry[carried] = np.stack([rn[landed & over], re[landed & over]], axis=1)
         self._s = tuple(s)

@@ -84,6 +84,7 @@ class Gains(NamedTuple):
     thrust_min_n: float
     thrust_max_n: float
     tan_tilt: float
+    rate_k: tuple[float, ...]  # rate_loop's config constants, unpacked once per call
 
 
 def make_gains(cfg: InnerLoopConfig, vp: VehicleParams) -> Gains:
@@ -96,11 +97,21 @@ def make_gains(cfg: InnerLoopConfig, vp: VehicleParams) -> Gains:
         alloc[3].append(-spin * vp.torque_coeff_nm_s2 / kf)
     inv = np.linalg.inv(np.array(alloc))
     r = [[float(v) / kf for v in row] for row in inv]
+    r1, r2, r3, r4 = r  # the desaturating mixer relies on this quad-X structure
+    want = (r1[0], -r1[1], -r1[2], r1[3]), (r1[0], r3[1], r3[2], -r1[3]), (
+        r1[0], -r3[1], -r3[2], -r1[3])
+    scale = max(abs(v) for v in r1 + r3)
+    if any(abs(u - v) > 1e-9 * scale for w, row in zip(want, (r2, r3, r4), strict=True)
+           for u, v in zip(w, row, strict=True)):
+        raise ValueError("the mixer needs a quad X: uniform thrust, rotor pairs (1, 2) and "
+                         "(3, 4) with opposite roll/pitch and equal yaw parts")
     mix = tuple((a, b, c, d) for a, b, c, d in r)
     tmax = vp.max_thrust_n
     return Gains(cfg, vp.mass_kg, vp.inertia_kgm2, mix, vp.omega_min_rad_s**2,
                  vp.omega_max_rad_s**2, cfg.thrust_min_frac * tmax, tmax,
-                 math.tan(cfg.max_tilt_rad))
+                 math.tan(cfg.max_tilt_rad),
+                 (cfg.att_p, cfg.max_rate_rad_s, cfg.max_yaw_rate_rad_s, cfg.rate_i_max_rad_s2,
+                  cfg.rate_i, cfg.yaw_rate_i, cfg.rate_d, cfg.rate_p, cfg.yaw_rate_p))
 
 
 def clamp_velocity(cfg: InnerLoopConfig, f: float, r: float, d: float, yr: float
@@ -187,7 +198,8 @@ def rate_loop(
     ``att`` is an attitude command (see :func:`velocity_loop`); ``rl`` = (rate integrators
     ×3, previous body rates ×3). Returns rotor speed commands and the new ``rl``.
     """
-    c, clip = g.cfg, ops.clip
+    clip = ops.clip
+    att_p, lr, ly, li, ki, kyi, kd_dt, kp, kyp = g.rate_k
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     tw, tx, ty, tz = att[0], att[1], att[2], att[3]
     ew = qw * tw + qx * tx + qy * ty + qz * tz  # conj(q) ⊗ q_sp
@@ -195,35 +207,61 @@ def rate_loop(
     ey = qw * ty + qx * tz - qy * tw - qz * tx
     ez = qw * tz - qx * ty + qy * tx - qz * tw
     sg, yr = 2.0 * ops.copysign(1.0, ew), att[5]
-    lr, ly, li = c.max_rate_rad_s, c.max_yaw_rate_rad_s, c.rate_i_max_rad_s2
     # attitude P plus the yaw-rate feed-forward mapped into body axes (third row of R)
-    p_sp = clip(sg * c.att_p * ex + yr * 2.0 * (qx * qz - qw * qy), -lr, lr)
-    q_sp = clip(sg * c.att_p * ey + yr * 2.0 * (qy * qz + qw * qx), -lr, lr)
+    p_sp = clip(sg * att_p * ex + yr * 2.0 * (qx * qz - qw * qy), -lr, lr)
+    q_sp = clip(sg * att_p * ey + yr * 2.0 * (qy * qz + qw * qx), -lr, lr)
     r_sp = clip(sg * att[6] * ez + yr * (1.0 - 2.0 * (qx * qx + qy * qy)), -ly, ly)
     p, q, r = s[10], s[11], s[12]
     ep, eq, er = p_sp - p, q_sp - q, r_sp - r
-    ip = clip(rl[0] + c.rate_i * ep * dt, -li, li)
-    iq = clip(rl[1] + c.rate_i * eq * dt, -li, li)
-    ir = clip(rl[2] + c.yaw_rate_i * er * dt, -li, li)
-    kd = c.rate_d / dt
+    ip = clip(rl[0] + ki * ep * dt, -li, li)
+    iq = clip(rl[1] + ki * eq * dt, -li, li)
+    ir = clip(rl[2] + kyi * er * dt, -li, li)
+    kd = kd_dt / dt
     ixx, iyy, izz = g.inertia
-    mx = ixx * (c.rate_p * ep + ip - kd * (p - rl[3]))
-    my = iyy * (c.rate_p * eq + iq - kd * (q - rl[4]))
-    mz = izz * (c.yaw_rate_p * er + ir)
+    mx = ixx * (kp * ep + ip - kd * (p - rl[3]))
+    my = iyy * (kp * eq + iq - kd * (q - rl[4]))
+    mz = izz * (kyp * er + ir)
     return mixer(ops, g, att[4], mx, my, mz), (ip, iq, ir, p, q, r)
+
+
+#: share of the collective the mixer may give up to make room for yaw (as PX4's mixer)
+YAW_THRUST_SHARE = 0.15
 
 
 def mixer(ops: Any, g: Gains, thrust: Any, mx: Any, my: Any, mz: Any
           ) -> tuple[Any, Any, Any, Any]:
-    """Allocate collective thrust and moments to rotors; saturate; thrust → speed command.
+    """Allocate collective thrust and moments to rotors with PX4-style desaturation.
 
     ``g.mix_w2`` is the inverse allocation divided by the thrust coefficient, so each row
-    gives ω² directly; ω² is clipped to the motor range (plain saturation, no airmode).
+    gives ω² directly. Priorities when a motor saturates (airmode off, as PX4's default):
+    roll/pitch first — squeezed only if their spread alone exceeds the motor range; then the
+    collective gives way (lowered until the highest rotor fits, never raised); at a low
+    collective roll/pitch are squeezed until the lowest rotor fits; yaw last — the collective
+    may give up another ``YAW_THRUST_SHARE``, then yaw is scaled to what is left. Scaling,
+    never clipping one rotor, keeps the direction of the roll/pitch torque, and every ω²
+    ends in [ω²_min, ω²_max] by construction.
+
+    Written for the quad-X structure make_gains checks: uniform thrust column, roll/pitch
+    parts e1 (rotor 1) = -rotor 2 and e3 (rotor 3) = -rotor 4, yaw +y on rotors 1, 2 and
+    -y on 3, 4.
     """
-    lo, hi = g.omega2_min, g.omega2_max
-    clip, sq = ops.clip, ops.sqrt
-    a, b, c, d = g.mix_w2
-    return (sq(clip(a[0] * thrust + a[1] * mx + a[2] * my + a[3] * mz, lo, hi)),
-            sq(clip(b[0] * thrust + b[1] * mx + b[2] * my + b[3] * mz, lo, hi)),
-            sq(clip(c[0] * thrust + c[1] * mx + c[2] * my + c[3] * mz, lo, hi)),
-            sq(clip(d[0] * thrust + d[1] * mx + d[2] * my + d[3] * mz, lo, hi)))
+    lo, hi, sq = g.omega2_min, g.omega2_max, ops.sqrt
+    mn, mxm = ops.minimum, ops.maximum
+    a, _, c, _ = g.mix_w2
+    e1, e3, y = a[1] * mx + a[2] * my, c[1] * mx + c[2] * my, a[3] * mz
+    t = ops.clip(a[0] * thrust, lo, hi)
+    m = mxm(abs(e1), abs(e3))  # the roll/pitch parts span [-m, m]
+    spread = m + abs(y)
+    if not ops.all((t - spread >= lo) & (t + spread <= hi)):  # else nothing saturates and
+        k = mn(1.0, (hi - lo) / (2.0 * m + 1e-12))  # the steps below change nothing
+        t = mn(t, hi - k * m)
+        k = mn(k, (t - lo) / (m + 1e-12))
+        e1, e3 = k * e1, k * e3
+        f1, f3 = abs(e1), abs(e3)
+        down = mxm(0.0, mn(mxm(f1 + y, f3 - y) + t - hi,
+                           mn(YAW_THRUST_SHARE * t, t - k * m - lo)))
+        t = t - down
+        room = ops.where(y >= 0.0, mn(hi - t - f1, t - f3 - lo), mn(hi - t - f3, t - f1 - lo))
+        y = y * mn(1.0, room / (abs(y) + 1e-12))
+    # abs: a rounding-level negative ω² when ω_min = 0
+    return sq(abs(t + e1 + y)), sq(abs(t - e1 + y)), sq(abs(t + e3 - y)), sq(abs(t - e3 - y))

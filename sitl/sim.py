@@ -11,14 +11,18 @@ never changes the trajectory or another sensor.
 
 Episode end: touchdown of a landing-gear point on the surface under it (pad top or floor),
 crash (touchdown faster than ``crash_speed_mps`` or tilt beyond ``crash_tilt_rad``),
-leaving the geofence box/ceiling, or timeout. After the end ``step`` integrates no more
-physics and the outcome is frozen; the clock and the pad still advance, and a vehicle that
-landed on the pad rides along with it.
+``pad_side_collision`` (a foot ran into the pad's side, not down onto its top: never a
+landing), leaving the geofence box/ceiling, or timeout. After the end ``step`` integrates no
+more physics and the outcome is frozen; the clock and the pad still advance. A vehicle
+stopped by a surface (touchdown, crash, pad side collision) is at rest: velocity and body
+rates 0, or riding along with the pad it landed on at the pad's velocity. After a geofence
+exit or a timeout the state stays the snapshot of the flight at its end.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +48,7 @@ from sitl.inner_loop import (
 from sitl.physics.dynamics import (
     lowest_foot_height,
     make_plant,
+    pad_side_impact,
     rotation,
     step,
     trimmed_hover,
@@ -58,6 +63,18 @@ from sitl.world.sensors import NormalStream, SensorConfig, TargetQueue
 
 __all__ = ["PadConfig", "SensorConfig", "SimConfig", "Simulator", "WindConfig",
            "InnerLoopConfig"]
+
+
+#: outcomes in which a surface stopped the vehicle: its frozen state is at rest
+STOPPED = ("touchdown", "crash", "pad_side_collision")
+
+
+def check_step(dt_s: object) -> float:
+    """``dt_s`` as a float if it is a finite real number >= 0, else a ValueError naming it."""
+    dt = float(dt_s) if isinstance(dt_s, numbers.Real) else math.nan
+    if not 0.0 <= dt < math.inf:
+        raise ValueError(f"dt_s must be a finite number of seconds >= 0, got {dt_s!r}")
+    return dt
 
 
 @dataclass(frozen=True)
@@ -154,11 +171,14 @@ class Simulator:
         return self.truth()
 
     def step(self, dt_s: float) -> None:
-        """Advance ``dt_s`` in whole physics steps (the remainder carries over)."""
-        if not dt_s >= 0.0:
-            raise ValueError(f"dt_s must be >= 0, got {dt_s!r}")
-        self._t_req += dt_s
-        target = int(self._t_req * self.cfg.physics_hz + 1e-6)
+        """Advance ``dt_s`` in whole physics steps (the remainder carries over).
+
+        ``dt_s`` must be finite and >= 0 (0 is a no-op); anything else is refused with a
+        ValueError before any state changes.
+        """
+        t_req = self._t_req + check_step(dt_s)
+        target = int(t_req * self.cfg.physics_hz + 1e-6)
+        self._t_req = t_req
         if target <= self._n:
             return
         if self._outcome is None:
@@ -177,7 +197,7 @@ class Simulator:
         far_lim, low_lim = padt[2] + self._reach, self._pad_cfg.height_m + self._reach + 0.05
         cos_crash, fence, ceil = (math.cos(self.cfg.crash_tilt_rad), self.cfg.geofence_half_m,
                                   self.cfg.ceiling_m)
-        t_end, moving, vel_mode, sp = self.cfg.max_episode_s, self._track.moving, \
+        t_end, moving, vel_mode, sp = self.cfg.max_episode_s - 1e-9, self._track.moving, \
             self._mode == "velocity", self._sp
         next_sense, reason, prev = min(self._next_sense) - 1e-9, "", self._s_prev
         for _ in range(n):
@@ -206,7 +226,7 @@ class Simulator:
                 reason = "touchdown"
             elif abs(s[0]) > fence or abs(s[1]) > fence or -s[2] > ceil:
                 reason = "geofence"
-            elif t >= t_end - 1e-9:
+            elif t >= t_end:
                 reason = "timeout"
             if reason or t >= next_sense:
                 self._sense(t, s, prev, padt)
@@ -347,8 +367,11 @@ class Simulator:
             nxt[2] = (math.floor(t * c.target_hz + 1e-6) + 1) / c.target_hz
 
     def _end(self, reason: str) -> None:
-        """Record the outcome; on touchdown put the vehicle at rest on its surface."""
+        """Record the outcome; a vehicle stopped by a surface is put at rest (see STOPPED)."""
         s, t = self._s, self.t_s
+        if reason == "touchdown" and pad_side_impact(SCALAR, self._plant, s, self._s_prev,
+                                                     self._padt):
+            reason = "pad_side_collision"
         pn, pe, pvn, pve = self._pad_ne
         rel = (s[0] - pn, s[1] - pe)
         half = 0.5 * self._pad_cfg.size_m
@@ -361,11 +384,12 @@ class Simulator:
             speed = math.nan
         self._outcome = landing_outcome(self._pad_cfg, reason, rel, speed, t)
         self._landed = reason == "touchdown"
-        if self._landed:
+        if reason in STOPPED:
+            vs = vs if self._landed else (0.0, 0.0)
             self._s = self._s_prev = (*s[:3], vs[0], vs[1], 0.0, *s[6:10], 0.0, 0.0, 0.0,
                                       *s[13:])
-            if over_pad:
-                self._carry = (rel[0], rel[1])
+        if self._landed and over_pad:
+            self._carry = (rel[0], rel[1])
 
     def _ride(self) -> None:
         """After the end: move the pad to the current time; a vehicle landed on it rides."""

@@ -8,8 +8,10 @@ and shared by the scalar and the batched SITL. Models:
 - reaction torque about body z, -spin_i k_Q ω_i² (no ground effect on torque);
 - body drag, quadratic per body axis: F = -c |u| u, u the airspeed in body axes;
 - rotor drag (induced drag / blade flapping), linear in the in-plane airspeed and in rotor
-  speed: F_i = -k ω_i u_⊥ (the form identified by Faessler et al., RA-L 2018), applied at
-  each hub, so the hubs' height above the CG gives the classic nose-up moment.
+  speed: F_i = -k ω_i u_⊥,i (the form identified by Faessler et al., RA-L 2018), applied at
+  each hub, so the hubs' height above the CG gives the classic nose-up moment. u_i is the
+  hub's own airspeed, body airspeed + ω × r_i, so body rotation is damped too (yaw above
+  all: the hubs sweep sideways at r·|r_i|).
 """
 
 from __future__ import annotations
@@ -49,8 +51,8 @@ def body_wrench(
     fx, fy, fz = -cx * abs(ux) * ux, -cy * abs(uy) * uy, -cz * abs(uz) * uz
     kf, ge, mx_ = pl.k_thrust, pl.ground_effect, ops.maximum
     r4, r2 = 0.25 * pl.radius_m, 0.5 * pl.radius_m  # ground_effect_ratio, written out (hot)
-    mx = my = mz = sx = sy = sz = 0.0
-    for (x, y, z, yaw_k), w in zip(pl.rotor_table, s[13:17], strict=False):
+    mx = my = mz = sx = sy = sr = 0.0
+    for (x, y, z, yaw_k, rho2), w in zip(pl.rotor_table, s[13:17], strict=False):
         ww = w * w
         t = kf * ww
         if ge:
@@ -64,9 +66,12 @@ def body_wrench(
         mx = mx - y * t
         my = my + x * t
         mz = mz + yaw_k * ww
-        sx, sy, sz = sx + w * x, sy + w * y, sz + w * z
-    k = pl.rotor_drag
-    f = -k * (s[13] + s[14] + s[15] + s[16])
-    # moment of the hub forces: -k (Σ ω_i r_i) × (ux, uy, 0)
-    return (fx + f * ux, fy + f * uy, fz,
-            mx + k * sz * uy, my - k * sz * ux, mz - k * (sx * uy - sy * ux))
+        sx, sy, sr = sx + w * x, sy + w * y, sr + w * rho2
+    # Rotor drag at hub i: -k ω_i (a - r y_i, b + r x_i), where (a, b) is the in-plane
+    # airspeed of the rotor-plane point over the CG (all hubs at z = z0, see make_plant).
+    # Summed: force -k (W a - r Σω y, W b + r Σω x), moment (-z0 Fy, z0 Fx, Mz).
+    k, z0, r, w = pl.rotor_drag, pl.rotor_z_m, s[12], s[13] + s[14] + s[15] + s[16]
+    a, b = ux + z0 * s[11], uy - z0 * s[10]
+    dfx, dfy = -k * (w * a - r * sy), -k * (w * b + r * sx)
+    return (fx + dfx, fy + dfy, fz,
+            mx - z0 * dfy, my + z0 * dfx, mz - k * (sx * b - sy * a + r * sr))

@@ -51,12 +51,13 @@ class Ops:
     where: Callable[[Any, Any, Any], Any]
     copysign: Callable[[Any, Any], Any]
     clip: Callable[[Any, Any, Any], Any]  # clip(x, lo, hi), lo <= hi
+    all: Callable[[Any], bool]  # every entry true: for fast paths that give the same result
 
 
 SCALAR = Ops(math.sqrt, math.sin, math.cos, math.atan2, _max_scalar, _min_scalar, _where_scalar,
-             math.copysign, _clip_scalar)
+             math.copysign, _clip_scalar, bool)
 ARRAY = Ops(np.sqrt, np.sin, np.cos, np.arctan2, np.maximum, np.minimum, np.where, np.copysign,
-            _clip_array)
+            _clip_array, np.all)
 
 
 class Plant(NamedTuple):
@@ -66,10 +67,16 @@ class Plant(NamedTuple):
     ixx: float
     iyy: float
     izz: float
+    inv_inertia_dt: tuple[float, float, float]  # dt/Ixx, dt/Iyy, dt/Izz
+    gyro_dt: tuple[float, float, float]  # dt (Iyy-Izz)/Ixx, dt (Izz-Ixx)/Iyy, dt (Ixx-Iyy)/Izz
+    tan_c: float  # dt³/24: the x²/3 term of tan(x)/x at x = |ω| dt/2, times dt/2
+    dt_per_kg: float  # dt/m: velocity change per newton over a step
     rotors_frd_m: tuple[tuple[float, float, float], ...]  # hubs relative to the true CG
     feet_frd_m: tuple[tuple[float, float, float], ...]  # gear points relative to the true CG
     k_thrust: float
-    rotor_table: tuple[tuple[float, float, float, float], ...]  # (x, y, z, -spin k_torque)
+    rotor_table: tuple[tuple[float, float, float, float, float], ...]  # (x, y, z,
+    #   -spin k_torque, x² + y²) per rotor
+    rotor_z_m: float  # the rotor plane's z below the CG (all hubs share it; negative = above)
     radius_m: float
     body_drag: tuple[float, float, float]
     rotor_drag: float
