@@ -90,7 +90,7 @@ class BatchedSim:
         ratio = np.array([t[2] for t in trims])
         self._hover_id = GRAVITY_MPS2 * (1.0 - 1.0 / ratio)
         z = np.zeros(self.n)
-        self._integ = (z, z, self._hover_id, np.array([p.yaw_rad for p in starts], float))
+        self._integ = (z, z, self._hover_id, np.array([p.yaw_rad for p in starts], float), z)
         self._att = (*self._s[6:10], self._plant.mass_kg * GRAVITY_MPS2 / ratio, z,
                      self.cfg.inner_loop.att_yaw_p)
         self._rl = (z, z, z, z, z, z)
@@ -106,7 +106,8 @@ class BatchedSim:
         """(N, 4) body-velocity commands: forward, right, down (m/s), yaw rate (rad/s)."""
         if self._mode != "velocity":
             yaw = yaw_of(ARRAY, *self._s[6:10])
-            self._integ = (self._integ[0] * 0, self._integ[1] * 0, self._hover_id, yaw)
+            self._integ = (self._integ[0] * 0, self._integ[1] * 0, self._hover_id, yaw,
+                           np.array(self._s[12], dtype=float))
         self._mode = "velocity"
         self._sp = clamp_velocity_array(self.cfg.inner_loop, np.asarray(cmd, float))
 

@@ -51,6 +51,7 @@ class InnerLoopConfig:
     vel_z_i_max_mps2: float = 4.0
     att_p: float = 6.5  # 1/s; PX4 MC_ROLL_P / MC_PITCH_P
     att_yaw_p: float = 2.8  # PX4 MC_YAW_P
+    yaw_ref_tau_s: float = 0.15  # velocity mode: yaw-rate setpoint through this lag (0: none)
     max_rate_rad_s: float = 3.5  # roll/pitch rate limit (PX4 MC_ROLLRATE_MAX 220°/s)
     rate_p: float = 18.0  # (rad/s²)/(rad/s)
     rate_i: float = 20.0
@@ -67,8 +68,8 @@ class InnerLoopConfig:
         check_range("max_tilt_rad", self.max_tilt_rad, 0.05, 1.2)
         check_range("thrust_min_frac", self.thrust_min_frac, 0.0, 0.5)
         for name in ("vel_xy_p", "vel_xy_i", "vel_xy_i_max_mps2", "vel_z_p", "vel_z_i",
-                     "vel_z_i_max_mps2", "att_p", "att_yaw_p", "rate_p", "rate_i", "rate_d",
-                     "rate_i_max_rad_s2", "yaw_rate_p", "yaw_rate_i"):
+                     "vel_z_i_max_mps2", "att_p", "att_yaw_p", "yaw_ref_tau_s", "rate_p",
+                     "rate_i", "rate_d", "rate_i_max_rad_s2", "yaw_rate_p", "yaw_rate_i"):
             check_range(name, getattr(self, name), 0.0)
 
 
@@ -85,6 +86,7 @@ class Gains(NamedTuple):
     thrust_max_n: float
     tan_tilt: float
     rate_k: tuple[float, ...]  # rate_loop's config constants, unpacked once per call
+    yaw_ref_a: float  # exp(-dt/τ) of the yaw-rate reference at the velocity-loop rate
 
 
 def make_gains(cfg: InnerLoopConfig, vp: VehicleParams) -> Gains:
@@ -111,7 +113,9 @@ def make_gains(cfg: InnerLoopConfig, vp: VehicleParams) -> Gains:
                  vp.omega_max_rad_s**2, cfg.thrust_min_frac * tmax, tmax,
                  math.tan(cfg.max_tilt_rad),
                  (cfg.att_p, cfg.max_rate_rad_s, cfg.max_yaw_rate_rad_s, cfg.rate_i_max_rad_s2,
-                  cfg.rate_i, cfg.yaw_rate_i, cfg.rate_d, cfg.rate_p, cfg.yaw_rate_p))
+                  cfg.rate_i, cfg.yaw_rate_i, cfg.rate_d, cfg.rate_p, cfg.yaw_rate_p),
+                 math.exp(-1.0 / (cfg.velocity_loop_hz * cfg.yaw_ref_tau_s))
+                 if cfg.yaw_ref_tau_s > 0.0 else 0.0)
 
 
 def clamp_velocity(cfg: InnerLoopConfig, f: float, r: float, d: float, yr: float
@@ -146,13 +150,17 @@ def _wrap(ops: Any, a: Any) -> Any:
 
 def velocity_loop(
     ops: Any, g: Gains, s: tuple[Any, ...], yaw: Any, sp: tuple[Any, Any, Any, Any],
-    integ: tuple[Any, Any, Any, Any], dt: float,
-) -> tuple[tuple[Any, ...], tuple[Any, Any, Any, Any]]:
+    integ: tuple[Any, Any, Any, Any, Any], dt: float,
+) -> tuple[tuple[Any, ...], tuple[Any, Any, Any, Any, Any]]:
     """Velocity PI → tilt-limited thrust vector → attitude setpoint.
 
     ``sp`` = (forward, right, down, yaw rate) in the heading frame; ``integ`` =
-    (NED acceleration integrators ×3, yaw setpoint). Returns the attitude command
-    (qw, qx, qy, qz, thrust N, yaw-rate feed-forward, yaw gain) and the new ``integ``.
+    (NED acceleration integrators ×3, yaw setpoint, yaw-rate reference). Returns the
+    attitude command (qw, qx, qy, qz, thrust N, yaw-rate feed-forward, yaw gain) and the
+    new ``integ``. The yaw setpoint advances by a reference that follows the commanded rate
+    through a first-order lag (``yaw_ref_tau_s``, about the rate loop's own response): a
+    heading running ahead of what the rate loop can follow would be caught up by the
+    heading P term as overshoot (18 % on a 0.5 rad/s step without it, 10 % with 0.15 s).
     """
     c = g.cfg
     cy, sy = ops.cos(yaw), ops.sin(yaw)
@@ -163,7 +171,8 @@ def velocity_loop(
     i_e = _clip(ops, integ[1] + c.vel_xy_i * ee * dt, c.vel_xy_i_max_mps2)
     i_d = _clip(ops, integ[2] + c.vel_z_i * ed * dt, c.vel_z_i_max_mps2)
     an, ae, ad = c.vel_xy_p * en + i_n, c.vel_xy_p * ee + i_e, c.vel_z_p * ed + i_d
-    err = _clip(ops, _wrap(ops, integ[3] + sp[3] * dt - yaw), 0.5)
+    yr = sp[3] + (integ[4] - sp[3]) * g.yaw_ref_a
+    err = _clip(ops, _wrap(ops, integ[3] + yr * dt - yaw), 0.5)
     yaw_sp = _wrap(ops, yaw + err)
     cs, ss = ops.cos(yaw_sp), ops.sin(yaw_sp)
     af, ar = cs * an + ss * ae, -ss * an + cs * ae
@@ -175,7 +184,7 @@ def velocity_loop(
     roll = ops.atan2(ar * ops.cos(pitch), up)
     thrust = ops.minimum(g.mass_kg * ops.sqrt(af * af + ar * ar + up * up), g.thrust_max_n)
     q = quat_from_euler(ops, roll, pitch, yaw_sp)
-    return (q[0], q[1], q[2], q[3], thrust, sp[3], c.att_yaw_p), (i_n, i_e, i_d, yaw_sp)
+    return (q[0], q[1], q[2], q[3], thrust, yr, c.att_yaw_p), (i_n, i_e, i_d, yaw_sp, yr)
 
 
 def attitude_command(

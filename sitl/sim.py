@@ -155,7 +155,7 @@ class Simulator:
             raise ValueError(f"start {start} puts the landing gear into the surface")
         self._mode, self._sp = "velocity", (0.0, 0.0, 0.0, 0.0)
         self._hover_id = GRAVITY_MPS2 * (1.0 - 1.0 / ratio)
-        self._vinteg = (0.0, 0.0, self._hover_id, start.yaw_rad)
+        self._vinteg = (0.0, 0.0, self._hover_id, start.yaw_rad, 0.0)
         q = self._s[6:10]
         self._att = (*q, self._plant.mass_kg * GRAVITY_MPS2 / ratio, 0.0,
                      cfg.inner_loop.att_yaw_p)
@@ -268,7 +268,7 @@ class Simulator:
         """Switching into velocity mode: integrators from hover, heading held where it is."""
         s = self._s
         self._mode = "velocity"
-        self._vinteg = (0.0, 0.0, self._hover_id, yaw_of(SCALAR, s[6], s[7], s[8], s[9]))
+        self._vinteg = (0.0, 0.0, self._hover_id, yaw_of(SCALAR, s[6], s[7], s[8], s[9]), s[12])
 
     # ---- clock and outcome ----------------------------------------------------------------
     @property

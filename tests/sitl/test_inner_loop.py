@@ -109,3 +109,18 @@ def test_payload_change_is_rejected_by_the_integrators() -> None:
     assert tr.pos_ned_m[2] == pytest.approx(-2.0 + sink, abs=0.02)
     assert abs(tr.vel_ned_mps[2]) < 0.01 and math.hypot(*tr.omega_frd_rad_s) < 0.01
     assert math.hypot(tr.vel_ned_mps[0], tr.vel_ned_mps[1]) < 0.02
+
+
+@pytest.mark.parametrize("yaw_rate", [0.3, 1.0])
+def test_yaw_rate_step_rises_fast_with_small_overshoot(yaw_rate: float) -> None:
+    # the heading setpoint follows a lagged rate reference (yaw_ref_tau_s): before, the
+    # heading P term caught up the rate loop's lag as 27 % overshoot
+    sim = calm_sim()
+    sim.set_velocity_setpoint(VelocityCommand(0.0, 0.0, 0.0, yaw_rate))
+    trace = []
+    for _ in range(300):
+        sim.step(0.01)
+        trace.append((sim.t_s, sim.truth().omega_frd_rad_s[2]))
+    assert next(t for t, r in trace if r >= 0.9 * yaw_rate) < 0.5
+    assert max(r for _, r in trace) < 1.12 * yaw_rate
+    assert trace[-1][1] == pytest.approx(yaw_rate, rel=0.02)
