@@ -52,6 +52,8 @@ def body_wrench(
     kf, ge, mx_ = pl.k_thrust, pl.ground_effect, ops.maximum
     r4, r2 = 0.25 * pl.radius_m, 0.5 * pl.radius_m  # ground_effect_ratio, written out (hot)
     mx = my = mz = sx = sy = sr = 0.0
+    # every rotor higher than R/2 above any surface: the clip at R/2 cannot act (same result)
+    clip = ge and not ops.all(-pd - pl.rotor_reach_m - (0.0 if pad is None else pad[3]) > r2)
     for (x, y, z, yaw_k, rho2), w in zip(pl.rotor_table, s[13:17], strict=False):
         ww = w * w
         t = kf * ww
@@ -60,7 +62,7 @@ def body_wrench(
             if pad is not None:
                 h = h - surface_height(ops, pn + r00 * x + r01 * y + r02 * z,
                                        pe + r10 * x + r11 * y + r12 * z, pad)
-            q = r4 / mx_(h, r2)
+            q = r4 / mx_(h, r2) if clip else r4 / h
             t = t / (1.0 - q * q)
         fz = fz - t
         mx = mx - y * t

@@ -62,7 +62,8 @@ def make_plant(
         rotors, shift(vp.feet_frd_m()), vp.thrust_coeff_n_s2,
         tuple((x, y, z, -sp * vp.torque_coeff_nm_s2, x * x + y * y)
               for (x, y, z), sp in zip(rotors, ROTOR_SPINS, strict=True)),
-        z0, vp.rotor_radius_m, vp.body_drag_coeff_kg_m, vp.rotor_drag_coeff_kg_rad,
+        z0, max(math.sqrt(x * x + y * y + z * z) for x, y, z in rotors),
+        vp.rotor_radius_m, vp.body_drag_coeff_kg_m, vp.rotor_drag_coeff_kg_rad,
         lag_factor(dt_s, vp.motor_tau_s), dt_s, ground_effect,
     )
 

@@ -77,6 +77,7 @@ class Plant(NamedTuple):
     rotor_table: tuple[tuple[float, float, float, float, float], ...]  # (x, y, z,
     #   -spin k_torque, x² + y²) per rotor
     rotor_z_m: float  # the rotor plane's z below the CG (all hubs share it; negative = above)
+    rotor_reach_m: float  # largest distance of a rotor hub from the CG
     radius_m: float
     body_drag: tuple[float, float, float]
     rotor_drag: float

@@ -97,6 +97,15 @@ def test_rotor_thrust_at_one_radius_above_floor_matches_cheeseman_bennett(pad: o
     assert -fz / (4 * thrust_n(VP.thrust_coeff_n_s2, w)) == pytest.approx(16.0 / 15.0, rel=1e-12)
 
 
+@pytest.mark.parametrize("pad", [None, FLOOR_FAR])
+def test_rotor_thrust_below_half_a_radius_is_clipped_at_four_thirds(pad: object) -> None:
+    pl = D.make_plant(no_drag(), DT)
+    s = level_state(0.1 * VP.rotor_radius_m - VP.rotor_height_m, 400.0)  # rotor plane 0.1 R up
+    fz = body_wrench(D.SCALAR, pl, s, D.rotation(1.0, 0.0, 0.0, 0.0), (0, 0, 0), pad)[2]
+    assert -fz / (4 * thrust_n(VP.thrust_coeff_n_s2, 400.0)) == pytest.approx(4.0 / 3.0,
+                                                                               rel=1e-12)
+
+
 def test_ground_effect_is_measured_from_the_surface_under_each_rotor() -> None:
     pl = D.make_plant(no_drag(), DT)
     r, top = VP.rotor_radius_m, 0.1
