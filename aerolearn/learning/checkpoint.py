@@ -163,8 +163,8 @@ def save_checkpoint(ckpt: Checkpoint, path: str | Path) -> None:
         meta = _metadata(ckpt, hashlib.sha256(blob).hexdigest())
         _write_synced(tmp / META_FILE, json.dumps(meta, indent=2, allow_nan=False).encode())
         _fsync_dir(tmp)
-        if target.exists():
-            raise FileExistsError(f"checkpoint {target} already exists")
+        if os.path.lexists(target):
+            raise FileExistsError(errno.EEXIST, f"checkpoint {target} already exists")
         os.replace(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -286,17 +286,30 @@ class PolicyStore:
         return sorted(int(m.group(1)) for m in found if m)
 
     def save(self, ckpt: Checkpoint) -> int:
-        """Store ``ckpt`` as the next version (never reusing a number); return it."""
-        for _ in range(3):
-            version = max(self.versions(), default=0) + 1
+        """Store ``ckpt`` as the next free version (never reusing a number); return it.
+
+        Any entry named like a version (a stray file too) counts as taken and is skipped,
+        so nothing left in the folder can block later saves.
+        """
+        version = max(self._taken(), default=0)
+        for _ in range(100):
+            version += 1
+            if os.path.lexists(self.path_for(version)):
+                continue
             try:
                 save_checkpoint(dataclasses.replace(ckpt, version=version), self.path_for(version))
             except OSError as exc:
-                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY, errno.ENOTDIR,
+                                     errno.EISDIR):
                     raise
                 continue  # another writer took the number: try the next one
             return version
         raise CheckpointError(str(self.root), "could not allocate a new version")
+
+    def _taken(self) -> list[int]:
+        """Every number used by an entry named like a version (directory or not)."""
+        found = (_VERSION_DIR.match(p.name) for p in self.root.iterdir())
+        return [int(m.group(1)) for m in found if m]
 
     def load(self, version: int) -> Checkpoint:
         ckpt = load_checkpoint(self.path_for(version), self.expected, self.spec)

@@ -147,6 +147,19 @@ def test_save_never_overwrites(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["c"]  # no temporary left behind
 
 
+def test_stray_entries_named_like_versions_never_block_saves(tmp_path: Path) -> None:
+    store = PolicyStore(tmp_path, CFG, SPEC)
+    assert store.save(_ckpt(1)) == 1
+    (tmp_path / "v000002").write_bytes(b"stray file")  # not a checkpoint directory
+    assert store.save(_ckpt(2)) == 3  # the next free number
+    (tmp_path / "v000004").write_bytes(b"")  # the very next name, taken by a stray file
+    assert store.save(_ckpt(3)) == 5
+    assert (tmp_path / "v000002").read_bytes() == b"stray file"  # left as it was
+    assert store.load(5).version == 5
+    scan = store.latest_good()
+    assert scan.checkpoint is not None and scan.checkpoint.version == 5
+
+
 def test_store_versions_and_latest_good_skips_bad_ones(tmp_path: Path) -> None:
     store = PolicyStore(tmp_path / "store", CFG, SPEC)
     assert store.latest_good().checkpoint is None
