@@ -74,7 +74,8 @@ async def open_daemon(
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
     cues = cues if cues is not None else make_cue_sink(cfg.cues)
     recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
-                             fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
+                             fps=cfg.run.tick_hz, state_names=cfg.features.input_names,
+                             lockstep=isinstance(clock, LockstepClock))
     policy = PolicyRuntime(cfg, root / "policies")
     await policy.start()
     baselines = {name: cls() for name, cls in BASELINES.items()}

@@ -17,7 +17,11 @@ values, their names listed in info.json.
 Every file is written to a hidden temp name, fsynced, then ``os.replace``d over its final
 name and the directory fsynced: a reader sees a whole file or none, and a crash never
 touches a file written earlier. Each Parquet file also carries its episodes.jsonl line in
-its schema metadata, so ``meta/`` can always be rebuilt from ``data/``.
+its schema metadata, so ``meta/`` can always be rebuilt from ``data/``. Its episodes.jsonl
+line also holds the sha256 of the finished file (a file cannot hold its own hash):
+:func:`read_episode` given that hash refuses a file whose bytes changed since it was
+written, naming it, instead of reading bit rot back as flight data. An episode with no
+ticks has no file.
 
 The read-only summary (``aerolearn dataset info``) is in :mod:`aerolearn.data.dataset_info`.
 """
@@ -25,6 +29,7 @@ The read-only summary (``aerolearn dataset info``) is in :mod:`aerolearn.data.da
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import typing
@@ -42,6 +47,7 @@ from aerolearn.core.errors import JournalError
 from aerolearn.core.types import EpisodeKind, LandingOutcome, Source, StartPose
 from aerolearn.data.buffer import ACTION_DIM, TRUTH_DIM, SampleColumns
 from aerolearn.data.diskio import DiskIO, write_all
+from aerolearn.data.faults import fault_point
 
 FORMAT_VERSION = 1
 META_KEY = b"aerolearn.episode"
@@ -103,6 +109,7 @@ class EpisodeRecord:
     meta: EpisodeMeta
     outcome: LandingOutcome | None
     interrupted: bool  # recovered from a journal: the episode did not end normally
+    sha256: str = ""  # of the finished Parquet file ("" inside the file itself)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -117,6 +124,7 @@ class EpisodeRecord:
             "interrupted": self.interrupted,
             **meta_to_json(self.meta),
             "outcome": outcome_to_json(self.outcome),
+            "sha256": self.sha256 or None,
         }
 
     @staticmethod
@@ -128,6 +136,7 @@ class EpisodeRecord:
             (counts[0], counts[1], counts[2], counts[3]),
             _float(d["t_start_s"]), _float(d["t_end_s"]), int(d["dataset_from_index"]),
             meta_from_json(d), outcome_from_json(d["outcome"]), bool(d["interrupted"]),
+            str(d.get("sha256") or ""),
         )
 
 
@@ -227,10 +236,29 @@ def columns_from_table(table: pa.Table, where: str) -> SampleColumns:
     return out
 
 
-def read_episode(path: str | Path) -> SampleColumns:
-    """One episode file's samples (``.to_samples()`` for Sample objects)."""
+def file_sha256(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_episode(path: str | Path, sha256: str = "") -> SampleColumns:
+    """One episode file's samples (``.to_samples()`` for Sample objects).
+
+    With ``sha256`` (from episodes.jsonl) a file whose bytes differ is refused: JournalError
+    naming the file.
+    """
     try:
-        table = pq.read_table(path)
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise JournalError(f"{path}: cannot read episode: {exc}") from None
+    if sha256:
+        got = hashlib.sha256(data).hexdigest()
+        if got != sha256:
+            raise JournalError(
+                f"{path}: checksum mismatch (sha256 {got[:16]}…, episodes.jsonl records "
+                f"{sha256[:16]}…): the file changed after it was written; refused")
+    try:
+        table = pq.read_table(pa.BufferReader(data))
     except (OSError, pa.ArrowException) as exc:
         raise JournalError(f"{path}: cannot read episode: {exc}") from None
     return columns_from_table(table, str(path))
@@ -256,12 +284,23 @@ def episode_files(root: str | Path) -> dict[int, Path]:
 
 
 def load_dataset(root: str | Path) -> list[SampleColumns]:
-    """Every episode under ``root``, in index order, ready for ``ReplayBuffer.load_episodes``."""
-    return [read_episode(p) for p in episode_files(root).values()]
+    """Every episode under ``root``, in index order, ready for ``ReplayBuffer.load_episodes``;
+    each checked against its episodes.jsonl hash (JournalError names a changed file)."""
+    hashes = listed_hashes(root)
+    return [read_episode(p, hashes.get(i, "")) for i, p in episode_files(root).items()]
 
 
-def atomic_write(io: DiskIO, path: Path, data: bytes) -> None:
-    """Write ``path`` as a whole or not at all: temp file, fsync, replace, fsync dir."""
+def listed_hashes(root: str | Path) -> dict[int, str]:
+    """Episode index → the sha256 episodes.jsonl records for its file (where it has one)."""
+    listed, _ = read_episodes_jsonl(Path(root) / "meta" / "episodes.jsonl")
+    return {r.episode_index: r.sha256 for r in listed if r.sha256}
+
+
+def atomic_write(io: DiskIO, path: Path, data: bytes, fault: str = "") -> None:
+    """Write ``path`` as a whole or not at all: temp file, fsync, replace, fsync dir.
+
+    ``fault`` names the :func:`~aerolearn.data.faults.fault_point` between the temp file
+    and the rename (tests kill the process there)."""
     tmp = path.with_name(f".{path.name}.tmp")
     fd = io.create(tmp, exclusive=False)
     try:
@@ -269,18 +308,20 @@ def atomic_write(io: DiskIO, path: Path, data: bytes) -> None:
         io.fsync(fd)
     finally:
         io.close(fd)
+    if fault:
+        fault_point(fault)
     io.replace(tmp, path)
     io.fsync_dir(path.parent)
 
 
 def write_episode_file(root: Path, columns: SampleColumns, record: EpisodeRecord,
-                       io: DiskIO) -> Path:
-    """Write one episode's Parquet file atomically; returns its path."""
+                       io: DiskIO) -> str:
+    """Write one episode's Parquet file atomically; returns the file's sha256."""
     sink = pa.BufferOutputStream()
-    pq.write_table(episode_table(columns, record), sink)
-    path = episode_path(root, record.episode_index)
-    atomic_write(io, path, sink.getvalue().to_pybytes())
-    return path
+    pq.write_table(episode_table(columns, dataclasses.replace(record, sha256="")), sink)
+    data = sink.getvalue().to_pybytes()
+    atomic_write(io, episode_path(root, record.episode_index), data, fault="parquet-write")
+    return hashlib.sha256(data).hexdigest()
 
 
 # ---- meta/ -------------------------------------------------------------------------------
@@ -356,21 +397,27 @@ class DatasetWriter:
         self.fps = fps
         self.io = io or DiskIO()
         self.records: dict[int, EpisodeRecord] = {}
+        # Listed in episodes.jsonl, file present but refused (changed or unreadable): the
+        # line is kept, so its hash keeps refusing the file until someone removes it.
+        self.refused: dict[int, EpisodeRecord] = {}
         for sub in ("data", "meta"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)
 
     def write_episode(self, columns: SampleColumns, record: EpisodeRecord) -> None:
-        """Parquet file first (skipped on a retry once durable), then meta/; raises on I/O error."""
-        if record.episode_index not in self.records:
-            write_episode_file(self.root, columns, record, self.io)
-            self.records[record.episode_index] = record
+        """Parquet file first (skipped on a retry once durable), then meta/; raises on I/O error.
+
+        An episode without ticks writes no file (and no line)."""
+        if record.episode_index not in self.records and len(columns):
+            sha = write_episode_file(self.root, columns, record, self.io)
+            self.records[record.episode_index] = dataclasses.replace(record, sha256=sha)
         self.write_meta()
 
     def write_meta(self) -> None:
-        """Rewrite episodes.jsonl and info.json atomically from ``records``."""
-        recs = [self.records[i] for i in sorted(self.records)]
-        lines = "".join(json.dumps(r.to_json()) + "\n" for r in recs).encode()
+        """Rewrite episodes.jsonl (with the refused files' lines) and info.json atomically."""
+        listed = {**self.refused, **self.records}
+        lines = "".join(json.dumps(listed[i].to_json()) + "\n" for i in sorted(listed)).encode()
         atomic_write(self.io, self.root / "meta" / "episodes.jsonl", lines)
+        recs = [self.records[i] for i in sorted(self.records)]
         info = json.dumps(info_json(recs, self.state_names, self.fps), indent=2).encode()
-        atomic_write(self.io, self.root / "meta" / "info.json", info)
+        atomic_write(self.io, self.root / "meta" / "info.json", info, fault="meta-write")
 

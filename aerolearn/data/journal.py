@@ -12,14 +12,21 @@ one batch (the page cache survives the process); power loss at most ~``fsync_int
 Written-but-unsynced bytes are kept until their fsync succeeds, and rewritten if it fails
 (after a failed fsync the kernel may have dropped them). On any write error the thread
 keeps everything in memory, counts and reports the error, and retries every
-``retry_interval_s``. Work for a finished episode (its Parquet file) runs on this thread
-too, in order; the journal is deleted only after that work succeeds.
+``retry_interval_s``. Work for a finished episode (its Parquet file and ``meta/``) runs
+in order on a thread of its own (:mod:`aerolearn.data.finalizer`), so it never holds back
+the next episode's ticks; the journal is deleted only after that work succeeds.
+
+The bounds hold in episode time too: the tick wakes the writer every ``batch_interval_s``
+worth of ticks and the writer fsyncs at least every ``fsync_interval_s`` worth (at ``fps``),
+so a lockstep run flying ten times faster than the wall clock loses no more flight than a
+real-time one. With ``lockstep=True`` the tick also waits (at most 1 s of wall time) when
+the writer is more than half a second of ticks behind: a lockstep run has no deadline, so
+it pays for the guarantee with a pause rather than with data. Never in real time.
 """
 
 from __future__ import annotations
 
 import collections
-import contextlib
 import dataclasses
 import errno
 import functools
@@ -36,6 +43,7 @@ from aerolearn.core.config import check_positive
 from aerolearn.core.errors import ConfigError, JournalError
 from aerolearn.core.types import Sample
 from aerolearn.data.diskio import DiskIO
+from aerolearn.data.finalizer import Finalizer
 from aerolearn.data.journal_format import (
     END_MAGIC,
     FILE_MAGIC,
@@ -163,8 +171,14 @@ class JournalWriter:
     """Owns the journal files and the writer thread; see the module docstring."""
 
     def __init__(self, journal_dir: Path, state_dim: int, cfg: JournalConfig,
-                 io: DiskIO | None = None) -> None:
+                 io: DiskIO | None = None, *, fps: float = 50.0, lockstep: bool = False) -> None:
         self._dir = Path(journal_dir)
+        self._batch_ticks = max(1, int(cfg.batch_interval_s * fps))
+        self._fsync_ticks = max(1, int(cfg.fsync_interval_s * fps))
+        self._lag_limit = max(self._batch_ticks, self._fsync_ticks // 2) if lockstep else 0
+        self._wake_at = self._batch_ticks  # recording thread: wake the writer at this count
+        self._lag_wait_from = 0.0  # recording thread: no lag waits before (after a stall)
+        self._published = threading.Event()
         self._state_dim = state_dim
         self._codec = RecordCodec(state_dim)
         self._cfg = cfg
@@ -176,8 +190,13 @@ class JournalWriter:
         # writer-thread state
         self._journals: dict[int, _OpenJournal] = {}
         self._jobs: collections.deque[_End] = collections.deque()
-        self._written = self._written_bytes = self._errors = self._finalized = 0
+        self._written = self._written_bytes = self._errors = 0
         self._dropped = 0
+        self._unsynced_ticks = 0  # samples written since the last fsync
+        self._err_lock = threading.Lock()  # the finalizer thread reports errors too
+        self._fin_failing = False
+        self._fin = Finalizer(self._io, cfg.retry_interval_s, self._finalize_failed,
+                              self._finalize_done)
         self._last_error = ""
         self._failing = False
         self._retry_at = 0.0
@@ -187,6 +206,7 @@ class JournalWriter:
     # -- recording thread (the event loop): enqueue only -----------------------------------
 
     def start(self) -> None:
+        self._fin.start()
         self._thread.start()
 
     def begin_episode(self, episode_index: int, meta_json: bytes) -> None:
@@ -196,6 +216,32 @@ class JournalWriter:
         """Tick path: hand one sample to the writer thread (no disk, no lock held)."""
         self._enqueued += 1
         self._q.put(sample)
+        if self._enqueued >= self._wake_at:  # the bound in ticks (episode time)
+            self._wake_at = self._enqueued + self._batch_ticks
+            self._wake.set()
+        if self._lag_limit:
+            snap = self._snapshot
+            if self._enqueued - snap.written_samples - snap.dropped_samples > self._lag_limit:
+                self._catch_up()
+
+    def _catch_up(self) -> None:
+        """Lockstep only: wait (≤ 1 s) for the writer to write what is queued."""
+        now = time.monotonic()
+        if now < self._lag_wait_from:
+            return
+        deadline = now + 1.0
+        self._wake.set()
+        while time.monotonic() < deadline:
+            snap = self._snapshot
+            if snap.failing or not self._thread.is_alive():
+                return  # a disk error: the data waits in memory, the flight goes on
+            if self._enqueued - snap.written_samples - snap.dropped_samples <= self._batch_ticks:
+                return
+            self._published.wait(0.02)
+            self._published.clear()
+        log.warning("journal: writer still %d ticks behind after 1 s; not waiting for it "
+                    "for 5 s", self._enqueued - self._snapshot.written_samples)
+        self._lag_wait_from = time.monotonic() + 5.0
 
     def end_episode(self, episode_index: int, payload: bytes,
                     finalize: Callable[[], None]) -> None:
@@ -211,9 +257,11 @@ class JournalWriter:
         req = _Flush(stop=False)
         self._q.put(req)
         self._wake.set()
+        t0 = time.monotonic()
         req.done.wait(timeout_s)
+        fin_ok = self._fin.attempt_all(max(0.0, timeout_s - (time.monotonic() - t0)))
         st = self.status()
-        return req.done.is_set() and st.queued_samples == 0 and st.fsync_age_s == 0.0 \
+        return req.done.is_set() and fin_ok and st.queued_samples == 0 and st.fsync_age_s == 0.0 \
             and st.pending_episodes == 0
 
     def close(self) -> JournalStatus:
@@ -232,7 +280,10 @@ class JournalWriter:
         if dirty is not None:
             age = max(0.0, time.monotonic() - dirty)
         alive = self._thread.is_alive()
-        return dataclasses.replace(snap, queued_samples=queued, fsync_age_s=age, running=alive)
+        return dataclasses.replace(
+            snap, queued_samples=queued, fsync_age_s=age, running=alive,
+            pending_episodes=snap.pending_episodes + self._fin.pending,
+            finalized_episodes=self._fin.finalized)
 
     # -- writer thread ---------------------------------------------------------------------
 
@@ -251,6 +302,7 @@ class JournalWriter:
                 f.done.set()
             if stop_at is not None and (self._idle() or time.monotonic() >= stop_at):
                 break
+        self._fin.stop(max(0.0, stop_at - time.monotonic()) if stop_at is not None else 0.0)
         for j in self._journals.values():
             self._close_fd(j)
         self._publish()
@@ -298,13 +350,15 @@ class JournalWriter:
         if self._failing and not force and time.monotonic() < self._retry_at:
             return
         ok = self._attempt(self._write_all_pending)
-        if force or fsync_due(time.monotonic(), self._dirty_since, self._cfg):
+        ticks_due = self._unsynced_ticks + self._batch_ticks > self._fsync_ticks
+        if force or ticks_due or self._jobs or fsync_due(time.monotonic(), self._dirty_since,
+                                                         self._cfg):
             ok = self._attempt(self._fsync_all) and ok
-        ok = self._attempt(self._run_jobs) and ok
-        if ok and self._failing:
+        self._hand_over()
+        if ok and self._failing and not self._fin_failing:
             log.warning("journal: disk writes work again (%d errors so far)", self._errors)
             self._failing = False
-        if self._idle():
+        if self._journal_idle():
             self._dirty_since = None
 
     def _attempt(self, step: Callable[[], None]) -> bool:
@@ -316,15 +370,27 @@ class JournalWriter:
         return True
 
     def _note_error(self, exc: BaseException, disk: bool = True) -> None:
-        self._errors += 1
-        self._last_error = f"{type(exc).__name__}: {exc}"
-        if not disk:
-            log.error("journal: sample not journaled (kept in memory): %s", self._last_error)
-            return
-        if not self._failing:
-            log.error("journal: write failed, keeping data in memory: %s", self._last_error)
-        self._failing = True
-        self._retry_at = time.monotonic() + self._cfg.retry_interval_s
+        with self._err_lock:
+            self._errors += 1
+            self._last_error = f"{type(exc).__name__}: {exc}"
+            if not disk:
+                log.error("journal: sample not journaled (kept in memory): %s",
+                          self._last_error)
+                return
+            if not self._failing:
+                log.error("journal: write failed, keeping data in memory: %s",
+                          self._last_error)
+            self._failing = True
+            self._retry_at = time.monotonic() + self._cfg.retry_interval_s
+
+    def _finalize_failed(self, exc: BaseException) -> None:  # finalizer thread
+        self._fin_failing = True
+        self._note_error(exc)
+        self._wake.set()  # publish the error now
+
+    def _finalize_done(self) -> None:  # finalizer thread
+        self._fin_failing = False
+        self._wake.set()
 
     def _write_all_pending(self) -> None:
         for j in self._journals.values():
@@ -340,6 +406,7 @@ class JournalWriter:
                 del j.pending[:n]
                 self._written_bytes += n
             self._written += j.pending_n
+            self._unsynced_ticks += j.pending_n
             j.unsynced_n += j.pending_n
             j.pending_n = 0
 
@@ -364,18 +431,21 @@ class JournalWriter:
             j.synced_off += len(j.unsynced)
             j.unsynced.clear()
             j.unsynced_n = 0
+        self._unsynced_ticks = 0
 
-    def _run_jobs(self) -> None:
+    def _hand_over(self) -> None:
+        """Ended episodes whose journal is durable go to the finalizer thread, in order."""
         while self._jobs:
             job = self._jobs[0]
-            job.finalize()
+            j = self._journals.get(job.index)
+            if j is not None and (j.pending or j.unsynced or (j.fd is not None
+                                                              and not j.dir_synced)):
+                return  # its journal first: the journal is the copy until the file is durable
             self._jobs.popleft()
-            self._finalized += 1
-            j = self._journals.pop(job.index, None)
             if j is not None:
+                del self._journals[job.index]
                 self._close_fd(j)
-                with contextlib.suppress(FileNotFoundError):
-                    self._io.unlink(j.path)
+            self._fin.submit(job.finalize, None if j is None else j.path)
 
     def _close_fd(self, j: _OpenJournal) -> None:
         if j.fd is not None:
@@ -386,6 +456,10 @@ class JournalWriter:
                 self._note_error(exc)
 
     def _idle(self) -> bool:
+        return not self._fin.pending and self._journal_idle()
+
+    def _journal_idle(self) -> bool:
+        """Every journal byte durable and every ended episode handed to the finalizer."""
         return not self._jobs and all(not j.pending and not j.unsynced and
                                       (j.dir_synced or j.fd is None)
                                       for j in self._journals.values())
@@ -394,5 +468,6 @@ class JournalWriter:
         # status() recomputes the age from _dirty_since; one reference swap, no lock.
         self._snapshot = JournalStatus(
             0, self._written, self._written_bytes, self._dropped, 0.0, self._errors,
-            self._last_error, self._failing, len(self._jobs), self._finalized, True,
+            self._last_error, self._failing, len(self._jobs), 0, True,
         )
+        self._published.set()

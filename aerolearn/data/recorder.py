@@ -6,14 +6,18 @@ thread, which writes the Parquet file and deletes the journal only once that fil
 durable. :meth:`Recorder.open` first recovers the directory: every Parquet episode goes
 back into the buffer, every leftover journal becomes a Parquet episode (flagged
 ``interrupted`` unless its end record made it to disk), and numbering continues after the
-highest index seen. One process at a time may record into a directory (an flock on
-``.lock``, released by the kernel even after kill -9).
+highest index seen. Every file that cannot be used (a journal without a readable header,
+an unreadable Parquet file, one whose sha256 differs from episodes.jsonl) is logged as a
+WARNING and listed in :attr:`Recorder.recovery`; ``aerolearn dataset info`` counts them.
+An episode without ticks leaves no file. One process at a time may record into a
+directory (an flock on ``.lock``, released by the kernel even after kill -9).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import fcntl
 import functools
 import json
@@ -29,8 +33,10 @@ from aerolearn.data.buffer import ReplayBuffer, SampleColumns
 from aerolearn.data.dataset import (
     DatasetWriter,
     EpisodeMeta,
+    EpisodeRecord,
     build_record,
     episode_files,
+    file_sha256,
     meta_from_json,
     meta_to_json,
     outcome_from_json,
@@ -40,6 +46,7 @@ from aerolearn.data.dataset import (
     read_episodes_jsonl,
 )
 from aerolearn.data.diskio import DiskIO
+from aerolearn.data.faults import register_probe
 from aerolearn.data.journal import JournalConfig, JournalStatus, JournalWriter
 from aerolearn.data.journal_format import read_journal
 
@@ -57,12 +64,16 @@ class RecoveryReport:
     journals_recovered: tuple[int, ...]  # episode indices rebuilt from journals
     samples_recovered: int
     journals_discarded: tuple[str, ...]  # already in data/, empty, or unreadable (set aside)
+    journals_lost: tuple[str, ...]  # discarded with data in them (set aside as .corrupt)
     meta_rebuilt: bool
     errors: tuple[str, ...]  # files left untouched because they could not be read or written
 
     def __str__(self) -> str:
         s = (f"recovered {self.episodes_loaded} episodes, {self.samples_loaded} samples; "
              f"{len(self.journals_recovered)} journals -> {self.samples_recovered} samples")
+        if self.journals_lost:
+            s += f"; {len(self.journals_lost)} journals discarded: " + "; ".join(
+                self.journals_lost)
         if self.errors:
             s += f"; {len(self.errors)} problems: " + "; ".join(self.errors)
         return s
@@ -88,8 +99,12 @@ class Recorder:
 
     def __init__(self, data_dir: str | Path, state_dim: int,
                  journal_cfg: JournalConfig | None = None, *, fps: float = 50.0,
-                 state_names: tuple[str, ...] | None = None, io: DiskIO | None = None) -> None:
-        """Recover ``data_dir`` (see the module docstring) and start the writer thread."""
+                 state_names: tuple[str, ...] | None = None, io: DiskIO | None = None,
+                 lockstep: bool = False) -> None:
+        """Recover ``data_dir`` (see the module docstring) and start the writer thread.
+
+        ``lockstep``: the clock is simulated, so the tick may wait for a lagging journal
+        writer (see :mod:`aerolearn.data.journal`)."""
         names = state_names or tuple(f"state_{i}" for i in range(state_dim))
         if len(names) != state_dim:
             raise ValueError(f"{len(names)} state names for state width {state_dim}")
@@ -112,19 +127,34 @@ class Recorder:
             raise
         self._next_index = recovery.next_index
         self._next_global = recovery.next_global
-        self._journal = JournalWriter(self.root / "journal", state_dim, self._cfg, self._io)
+        self._journal = JournalWriter(self.root / "journal", state_dim, self._cfg, self._io,
+                                      fps=fps, lockstep=lockstep)
         self._journal.start()
         self._ep: tuple[int, EpisodeKind, EpisodeMeta] | None = None
         self._next_frame = 0
         self._closed = False
+        register_probe("recorder", self._probe)
         log.info("recorder %s: %s", self.root, self.recovery)
+        for lost in self.recovery.journals_lost:
+            log.warning("dataset %s: journal discarded, its episode is lost: %s", self.root, lost)
+        for err in self.recovery.errors:
+            log.warning("dataset %s: %s", self.root, err)
+
+    def _probe(self) -> dict[str, int | None]:
+        """For the fault-injection report: the open episode, its ticks so far, and every
+        tick recorded since this recorder opened."""
+        ep, frames = self._ep, self._next_frame
+        return {"episode": None if ep is None else ep[0], "frames": frames,
+                "recorded": len(self._buffer) - self.recovery.samples_loaded}
 
     @classmethod
     def open(cls, data_dir: str | Path, state_dim: int,
              journal_cfg: JournalConfig | None = None, *, fps: float = 50.0,
-             state_names: tuple[str, ...] | None = None, io: DiskIO | None = None) -> Recorder:
+             state_names: tuple[str, ...] | None = None, io: DiskIO | None = None,
+             lockstep: bool = False) -> Recorder:
         """Recover ``data_dir`` and start recording into it (same as the constructor)."""
-        return cls(data_dir, state_dim, journal_cfg, fps=fps, state_names=state_names, io=io)
+        return cls(data_dir, state_dim, journal_cfg, fps=fps, state_names=state_names, io=io,
+                   lockstep=lockstep)
 
     @property
     def buffer(self) -> ReplayBuffer:
@@ -173,7 +203,9 @@ class Recorder:
         self._next_frame += 1
 
     def end_episode(self, outcome: LandingOutcome | None, *, interrupted: bool = False) -> None:
-        """Close the open episode; its Parquet file is written on the writer thread."""
+        """Close the open episode; its Parquet file is written on the writer thread.
+
+        An episode without ticks leaves no file (its journal is deleted)."""
         if self._ep is None:
             raise ValueError("no episode open")
         index, kind, meta = self._ep
@@ -182,6 +214,9 @@ class Recorder:
             cols = self._buffer.episode_arrays(index)
         else:
             cols = SampleColumns.empty(0, self._buffer.state_dim)
+            level = logging.INFO if outcome is None else logging.WARNING
+            log.log(level, "episode %d ended with no ticks recorded (%s): no file written",
+                    index, "interrupted" if outcome is None else f"outcome {outcome}")
         record = build_record(cols, index, kind, meta, outcome, interrupted=interrupted,
                               dataset_from_index=self._next_global)
         self._next_global += len(cols)
@@ -250,6 +285,7 @@ class _Recovery:
         self.recovered: list[int] = []
         self.samples_recovered = 0
         self.discarded: list[str] = []
+        self.lost: list[str] = []
         self.errors: list[str] = []
         self.next_index = 0  # first free episode index (after run())
         self.next_global = 0  # first free global frame ``index``
@@ -259,10 +295,10 @@ class _Recovery:
         for sub in ("data", "meta"):
             for tmp in (self.root / sub).glob(".*.tmp"):
                 tmp.unlink()  # an incomplete atomic write, never a finished file
-        self._load_parquet()
         listed, dropped = read_episodes_jsonl(self.root / "meta" / "episodes.jsonl")
+        self._load_parquet({r.episode_index: r for r in listed})
         records = self.dataset.records
-        on_disk = {i: r.to_json() for i, r in records.items()}
+        on_disk = {i: r.to_json() for i, r in {**self.dataset.refused, **records}.items()}
         stale = dropped > 0 or {r.episode_index: r.to_json() for r in listed} != on_disk
         self._recover_journals()
         if stale or self.recovered:
@@ -277,8 +313,8 @@ class _Recovery:
         ends = [r.dataset_from_index + r.length for r in records.values()]
         self.next_global = max([len(self.buffer), *ends])
         return RecoveryReport(len(records), len(self.buffer), tuple(self.recovered),
-                              self.samples_recovered, tuple(self.discarded), stale,
-                              tuple(self.errors))
+                              self.samples_recovered, tuple(self.discarded), tuple(self.lost),
+                              stale, tuple(self.errors))
 
     def _check_info(self) -> None:
         try:
@@ -290,22 +326,32 @@ class _Recovery:
             raise JournalError(f"{self.root} holds samples of state width {width}, configured "
                                f"{self.state_dim}; use another data directory")
 
-    def _load_parquet(self) -> None:
+    def _load_parquet(self, listed: dict[int, EpisodeRecord]) -> None:
+        """Every Parquet file, checked against its episodes.jsonl sha256 where listed."""
         files = episode_files(self.root)
         self.seen_files = set(files)
         for index, path in files.items():
             self.seen.add(index)
+            line = listed.get(index)
+            want = line.sha256 if line is not None else ""
             try:
-                cols, record = read_episode(path), read_episode_record(path)
-            except JournalError as exc:
-                self.errors.append(str(exc))
+                cols = read_episode(path, want)
+                record = read_episode_record(path)
+                sha = want or file_sha256(path)
+            except (JournalError, OSError) as exc:
+                self.errors.append(f"{exc} (not used)")
+                if line is not None:
+                    self.dataset.refused[index] = line
                 continue
             if cols.state_dim != self.state_dim or record.episode_index != index:
                 self.errors.append(f"{path}: state width {cols.state_dim} or index mismatch")
                 continue
             if len(cols):
                 self.parts.append(cols)
-            self.dataset.records[index] = record
+                self.dataset.records[index] = dataclasses.replace(record, sha256=sha)
+            else:  # a 0-row file of an older aerolearn: an episode without ticks has none
+                path.unlink()
+                self.discarded.append(f"{path.name} (no ticks, removed)")
 
     def _recover_journals(self) -> None:
         for path in sorted((self.root / "journal").glob("episode_*.journal")):
@@ -329,11 +375,13 @@ class _Recovery:
     def _recover_one(self, index: int, path: Path) -> None:
         j = read_journal(path)
         if j.episode_index is None:
+            note = f"{path.name} (no readable header, {j.file_bytes} bytes)"
             if j.file_bytes:
                 path.rename(path.with_suffix(".journal.corrupt"))
+                self.lost.append(f"{note}, set aside as {path.name}.corrupt")
             else:
                 path.unlink()
-            self.discarded.append(f"{path.name} (no readable header, {j.file_bytes} bytes)")
+            self.discarded.append(note)
             return
         if j.state_dim != self.state_dim or j.episode_index != index:
             raise JournalError(f"state width {j.state_dim} / episode {j.episode_index} "
@@ -347,8 +395,11 @@ class _Recovery:
         before = sum(r.length for i, r in self.dataset.records.items() if i < index)
         record = build_record(cols, index, kind, meta, outcome,
                               interrupted=j.end_json is None, dataset_from_index=before)
-        if len(cols):
-            self.parts.append(cols)  # in the buffer even if writing it fails below
+        if not len(cols):  # begun, no tick reached the disk: nothing to keep
+            path.unlink()
+            self.discarded.append(f"{path.name} (no ticks)")
+            return
+        self.parts.append(cols)  # in the buffer even if writing it fails below
         self.dataset.write_episode(cols, record)  # OSError: journal kept for next time
         path.unlink()
         self.recovered.append(index)

@@ -252,3 +252,60 @@ def test_an_unencodable_sample_is_dropped_from_the_journal_only(tmp_path: Path) 
     assert (st.dropped_samples, st.queued_samples, st.written_samples) == (1, 0, 2)
     assert st.error_count == 1 and "not journaled" in str(st)
     assert [s.frame_index for s in recover_journal(journal_path(tmp_path, 7))] == [0, 2]
+
+
+SLOW_WALL = JournalConfig(fsync_interval_s=100.0, batch_interval_s=50.0, close_timeout_s=5.0)
+
+
+def _wait_written(w: JournalWriter, n: int, timeout_s: float = 20.0) -> int:
+    """Poll until ``n`` samples are written (liveness bound only; returns what was)."""
+    done = threading.Event()
+    for _ in range(int(timeout_s / 0.01)):
+        if w.status().written_samples >= n:
+            break
+        done.wait(0.01)
+    return w.status().written_samples
+
+
+def test_bounds_hold_in_ticks_when_the_wall_clock_would_not_trigger(tmp_path: Path) -> None:
+    # At fps 1, 50 s of batch and 100 s of fsync wall time are 50 and 100 ticks: the
+    # writer must wake and fsync by tick count long before any wall-clock bound.
+    io = FlakyIO()
+    w = JournalWriter(tmp_path, DIM, SLOW_WALL, io, fps=1.0)
+    w.start()
+    w.begin_episode(7, b"{}")
+    for f in range(250):
+        w.append(sample(f))
+    assert _wait_written(w, 200) >= 200  # woken by ticks: at most one batch (50) behind
+    assert io.fsyncs >= 1  # fsynced by tick count too, no flush asked for
+    w.close()
+    assert len(recover_journal(journal_path(tmp_path, 7))) == 250
+
+
+class SlowIO(FlakyIO):
+    """Every write takes 20 ms: a writer that cannot keep up with a fast lockstep tick."""
+
+    def pwrite(self, fd: int, data: bytes | bytearray | memoryview, offset: int) -> int:
+        threading.Event().wait(0.02)
+        return super().pwrite(fd, data, offset)
+
+
+def test_lockstep_tick_waits_for_a_lagging_writer_and_real_time_never_does(
+        tmp_path: Path) -> None:
+    lags = {}
+    for lockstep in (True, False):
+        w = JournalWriter(tmp_path / str(lockstep), DIM, FAST, SlowIO(), fps=50.0,
+                          lockstep=lockstep)
+        (tmp_path / str(lockstep)).mkdir()
+        w.start()
+        w.begin_episode(7, b"{}")
+        worst = 0
+        for f in range(300):
+            w.append(sample(f))
+            st = w.status()
+            worst = max(worst, st.queued_samples)
+        lags[lockstep] = worst
+        w.close()
+    # lockstep: never more than half a second of ticks (25 at 50 Hz) waits for the disk
+    assert lags[True] <= 26, lags
+    assert lags[False] > 26, lags  # real time: the tick never waits, the queue grows

@@ -151,7 +151,9 @@ def test_kill_9_mid_episode_loses_at_most_a_second_and_nothing_earlier(tmp_path:
     finally:
         rec.close()
     info = dataset_info(tmp_path)
-    assert info.episodes == 5 and info.interrupted == 2 and info.meta_consistent
+    # episode 4 had no ticks: no file (no 0-row episodes)
+    assert info.episodes == 4 and info.interrupted == 1 and info.meta_consistent
+    assert not episode_path(tmp_path, 4).exists()
 
 
 class FlakyIO(DiskIO):
@@ -227,6 +229,7 @@ def test_recovery_repairs_meta_and_sets_aside_junk(tmp_path: Path) -> None:
         assert rep.meta_rebuilt and rep.episodes_loaded == 3 and rep.samples_loaded == 18
         assert len(rep.journals_discarded) == 2 and not rep.errors
         assert rec.begin_episode(EpisodeKind.AUTONOMOUS) == 9  # after every index seen
+        rec.record(dataclasses.replace(make(3, 0, 50.0), episode_index=9))
         rec.end_episode(None)
     recs, dropped = read_episodes_jsonl(jsonl)
     assert [r.episode_index for r in recs] == [0, 1, 2, 9] and dropped == 0
@@ -267,15 +270,22 @@ async def test_aclose_flushes_an_open_episode_as_interrupted(tmp_path: Path) -> 
     assert not any((tmp_path / "journal").iterdir())
 
 
-def test_empty_episode_and_outcome_round_trip(tmp_path: Path) -> None:
+def test_outcome_round_trip_and_no_file_for_an_episode_without_ticks(tmp_path: Path) -> None:
     out = LandingOutcome(False, False, 1.0, 2.0, 2.236, 0.0, 30.0, "timeout")
     with Recorder.open(tmp_path, 4, FAST) as rec:
         rec.begin_episode(EpisodeKind.BASELINE, EpisodeMeta(pad_summary="moving 0.25 m/s"))
+        rec.end_episode(out)  # no tick: no file, no line
+        ep = record_episode(rec, EpisodeKind.BASELINE, 3, 5.0)
         rec.end_episode(out)
-    record = read_episode_record(episode_path(tmp_path, 0))
-    assert record.length == 0 and record.outcome == out and record.kind == EpisodeKind.BASELINE
+        rec.begin_episode(EpisodeKind.AUTONOMOUS)  # open, no tick, then closed: nothing
+    assert not episode_path(tmp_path, 0).exists() and not episode_path(tmp_path, 2).exists()
+    record = read_episode_record(episode_path(tmp_path, ep))
+    assert record.length == 3 and record.outcome == out and record.kind == EpisodeKind.BASELINE
+    assert [r.episode_index for r in read_episodes_jsonl(tmp_path / "meta" / "episodes.jsonl")[0]
+            ] == [ep]
+    assert not any((tmp_path / "journal").iterdir())
     with Recorder.open(tmp_path, 4, FAST) as rec:
-        assert len(rec.buffer) == 0 and rec.begin_episode(EpisodeKind.DEMONSTRATION) == 1
+        assert len(rec.buffer) == 3 and rec.begin_episode(EpisodeKind.DEMONSTRATION) == 2
 
 
 def test_unreadable_episode_file_is_reported_and_left_alone(tmp_path: Path) -> None:

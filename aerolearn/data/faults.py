@@ -1,0 +1,42 @@
+"""Fault-injection hook: kill the process at a named point of the data path (tests only).
+
+``AEROLEARN_FAULT_KILL_AT=<point>`` makes the first arrival at ``<point>`` sleep
+``AEROLEARN_FAULT_DELAY_S`` seconds (the rest of the process keeps running meanwhile), write
+what the registered probes report to the JSON file ``AEROLEARN_FAULT_REPORT`` (if set), and
+SIGKILL the process. Points: ``parquet-write`` (an episode's Parquet temp file written, not
+yet renamed), ``meta-write`` (``episodes.jsonl`` replaced, ``.info.json.tmp`` written, not
+yet renamed).
+Unset, as always outside tests, a point costs one environment lookup per episode.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+_probes: dict[str, Callable[[], Any]] = {}
+_fired = threading.Event()
+
+
+def register_probe(name: str, probe: Callable[[], Any]) -> None:
+    """``probe()`` goes into the report written just before the kill."""
+    _probes[name] = probe
+
+
+def fault_point(point: str) -> None:
+    """Kill the process here if the environment asks for this point (once)."""
+    if os.environ.get("AEROLEARN_FAULT_KILL_AT") != point or _fired.is_set():
+        return
+    _fired.set()
+    time.sleep(float(os.environ.get("AEROLEARN_FAULT_DELAY_S", "0")))
+    report = os.environ.get("AEROLEARN_FAULT_REPORT")
+    if report:
+        data = {"point": point, **{k: p() for k, p in list(_probes.items())}}
+        with open(report, "w") as fh:  # the page cache survives the kill: no fsync needed
+            json.dump(data, fh)
+    os.kill(os.getpid(), signal.SIGKILL)
