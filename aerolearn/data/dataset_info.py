@@ -2,11 +2,15 @@
 
 Kept apart from :mod:`aerolearn.data.dataset` (which writes and reads the episodes): this is only
 a reader of what the writer left — ``meta/`` when it matches ``data/``, else each Parquet
-file's own metadata — and it changes nothing.
+file's own metadata — and it changes nothing. Every episode file is checked as the recorder
+checks it on load (its sha256 against episodes.jsonl, or read whole where no hash is
+listed); refused files and discarded journals are counted and named, never summarised as
+healthy data.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -15,10 +19,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from aerolearn.core.errors import JournalError
 from aerolearn.core.types import EpisodeKind, Source
 from aerolearn.data.dataset import (
     FORMAT_VERSION,
+    EpisodeRecord,
     episode_files,
+    read_episode,
     read_episode_record,
     read_episodes_jsonl,
 )
@@ -46,6 +53,8 @@ class DatasetInfo:
     mean_r_m: float  # over landed episodes; NaN if none
     unrecovered_journals: int
     meta_consistent: bool  # episodes.jsonl matches the Parquet files
+    unreadable: tuple[str, ...] = ()  # refused episode files: "name: reason" (not counted above)
+    discarded_journals: tuple[str, ...] = ()  # journals set aside as *.corrupt (episodes lost)
 
     def __str__(self) -> str:
         kinds = ", ".join(f"{k.name.lower()} {self.episodes_by_kind[k]}" for k in EpisodeKind)
@@ -67,6 +76,14 @@ class DatasetInfo:
         if self.unrecovered_journals:
             lines.append(f"  unrecovered journals: {self.unrecovered_journals} "
                          "(recovered on the next start)")
+        if self.unreadable:
+            lines.append(f"  WARNING: {len(self.unreadable)} unreadable episode files, refused "
+                         "(not in the figures above, not used for training):")
+            lines += [f"    {u}" for u in self.unreadable]
+        if self.discarded_journals:
+            lines.append(f"  WARNING: {len(self.discarded_journals)} journals discarded "
+                         "(no readable header; their episodes are lost): "
+                         + ", ".join(self.discarded_journals))
         if not self.meta_consistent:
             lines.append("  meta/episodes.jsonl is out of date; summary read from data/")
         return "\n".join(lines)
@@ -79,8 +96,7 @@ def dataset_info(root: str | Path) -> DatasetInfo:
     listed, dropped = read_episodes_jsonl(root / "meta" / "episodes.jsonl")
     by_index = {r.episode_index: r for r in listed}
     consistent = dropped == 0 and set(by_index) == set(files)
-    if not consistent:
-        by_index = {i: read_episode_record(p) for i, p in files.items()}
+    by_index, unreadable = _checked(files, by_index, consistent)
     try:
         info = json.loads((root / "meta" / "info.json").read_text())
     except (OSError, ValueError):
@@ -91,9 +107,9 @@ def dataset_info(root: str | Path) -> DatasetInfo:
     for r in recs:
         human[r.kind] += r.source_counts[Source.HUMAN]
     state_dim = int(info.get("state_dim", 0))
-    if not state_dim and files:
-        state_dim = pq.read_schema(next(iter(files.values()))).field(
-            "observation.state").type.list_size
+    for path in [] if state_dim else [files[i] for i in by_index]:
+        state_dim = pq.read_schema(path).field("observation.state").type.list_size
+        break
     return DatasetInfo(
         root=str(root), format_version=int(info.get("format_version", FORMAT_VERSION)),
         codebase_version=str(info.get("codebase_version", "?")), state_dim=state_dim,
@@ -108,5 +124,26 @@ def dataset_info(root: str | Path) -> DatasetInfo:
         landed=len(landed), on_pad=sum(o.on_pad for o in landed),
         mean_r_m=float(np.mean([o.r_m for o in landed])) if landed else math.nan,
         unrecovered_journals=len(list((root / "journal").glob("episode_*.journal"))),
-        meta_consistent=consistent,
+        meta_consistent=consistent, unreadable=tuple(unreadable),
+        discarded_journals=tuple(sorted(p.name for p in
+                                        (root / "journal").glob("*.journal.corrupt"))),
     )
+
+
+def _checked(files: dict[int, Path], listed: dict[int, EpisodeRecord],
+             consistent: bool) -> tuple[dict[int, EpisodeRecord], list[str]]:
+    """The records of the files that pass the recorder's load checks, and the refusals."""
+    good: dict[int, EpisodeRecord] = {}
+    refused: list[str] = []
+    for i, path in files.items():
+        line = listed.get(i)
+        try:
+            if line is not None and line.sha256:
+                if hashlib.sha256(path.read_bytes()).hexdigest() != line.sha256:
+                    raise JournalError(f"{path.name}: checksum mismatch with episodes.jsonl")
+            else:
+                read_episode(path)
+            good[i] = line if consistent and line is not None else read_episode_record(path)
+        except (JournalError, OSError) as exc:
+            refused.append(str(exc).replace(str(path), path.name))
+    return good, refused

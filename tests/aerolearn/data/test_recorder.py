@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from aerolearn.core.errors import JournalError
@@ -22,6 +23,7 @@ from aerolearn.core.types import EpisodeKind, LandingOutcome, StartPose
 from aerolearn.data.buffer import SampleColumns
 from aerolearn.data.dataset import (
     episode_path,
+    load_dataset,
     read_episode,
     read_episode_record,
     read_episodes_jsonl,
@@ -302,3 +304,78 @@ def test_unreadable_episode_file_is_reported_and_left_alone(tmp_path: Path) -> N
         assert len(rec.recovery.errors) == 2 and "episode_000000" in rec.recovery.errors[0]
         assert rec.begin_episode(EpisodeKind.DEMONSTRATION) == 2
     assert bad.read_bytes() == b"not parquet" and stray.read_bytes() == b"ALJRNL"
+
+
+def _flip_bit(path: Path, bit: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[bit // 8] ^= 1 << (bit % 8)
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_bit_in_a_finished_episode_is_refused_naming_the_file(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    with Recorder.open(tmp_path, 4, FAST) as rec:
+        for k in range(3):
+            record_episode(rec, EpisodeKind.DEMONSTRATION, 30, 10.0 * k)
+            rec.end_episode(outcome(k))
+    listed, _ = read_episodes_jsonl(tmp_path / "meta" / "episodes.jsonl")
+    assert all(len(r.sha256) == 64 for r in listed)  # sha256 of every finished file
+    bad = episode_path(tmp_path, 1)
+    _flip_bit(bad, 8 * (bad.stat().st_size // 2))  # mid-file: inside the column data
+    for _ in range(2):  # refused again on the next start: its hash line is kept
+        with caplog.at_level("WARNING"), Recorder.open(tmp_path, 4, FAST) as rec:
+            assert [s.episode_index for s in rec.buffer.episodes()] == [0, 2]
+            assert len(rec.recovery.errors) == 1
+            assert "episode_000001.parquet" in rec.recovery.errors[0]
+            assert "checksum mismatch" in rec.recovery.errors[0]
+        warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        assert any("episode_000001.parquet" in m and "checksum" in m for m in warned)
+        caplog.clear()
+    with pytest.raises(JournalError, match="episode_000001.parquet: checksum mismatch"):
+        load_dataset(tmp_path)
+    info = dataset_info(tmp_path)
+    assert info.episodes == 2 and info.frames == 60
+    assert len(info.unreadable) == 1 and "episode_000001.parquet" in info.unreadable[0]
+    assert "WARNING: 1 unreadable episode files" in str(info)
+
+
+def test_every_single_bit_flip_of_an_episode_file_is_refused(tmp_path: Path) -> None:
+    with Recorder.open(tmp_path, 4, FAST) as rec:
+        record_episode(rec, EpisodeKind.DEMONSTRATION, 200, 0.0)
+        rec.end_episode(outcome(0))
+    path = episode_path(tmp_path, 0)
+    sha = read_episodes_jsonl(tmp_path / "meta" / "episodes.jsonl")[0][0].sha256
+    clean = path.read_bytes()
+    rng = np.random.default_rng(7)
+    bits = rng.choice(8 * len(clean), size=300, replace=False)
+    refused = 0
+    for bit in bits:
+        path.write_bytes(clean)
+        _flip_bit(path, int(bit))
+        with pytest.raises(JournalError, match="episode_000000.parquet"):
+            read_episode(path, sha)
+        refused += 1
+    assert refused == 300
+    path.write_bytes(clean)
+    assert len(read_episode(path, sha)) == 200
+
+
+def test_a_discarded_journal_is_a_warning_and_counted(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    with Recorder.open(tmp_path, 4, FAST) as rec:
+        record_episode(rec, EpisodeKind.DEMONSTRATION, 30, 0.0)
+        rec.end_episode(outcome(0))
+        record_episode(rec, EpisodeKind.DEMONSTRATION, 30, 10.0)
+        assert rec.flush()
+        journal = journal_path(tmp_path / "journal", 1)
+        data = journal.read_bytes()  # as kill -9 would leave it
+    journal.write_bytes(data[:10] + bytes([data[10] ^ 0x04]) + data[11:])  # header bit flip
+    (tmp_path / "data" / "episode_000001.parquet").unlink()  # close() wrote it; kill -9 would not
+    with caplog.at_level("WARNING"), Recorder.open(tmp_path, 4, FAST) as rec:
+        assert rec.recovery.journals_lost and "episode_000001.journal" in (
+            rec.recovery.journals_lost[0])
+    assert any("journal discarded" in r.getMessage() and "episode_000001" in r.getMessage()
+               for r in caplog.records if r.levelname == "WARNING")
+    info = dataset_info(tmp_path)
+    assert info.discarded_journals == ("episode_000001.journal.corrupt",)
+    assert "WARNING: 1 journals discarded" in str(info)
