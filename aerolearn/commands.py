@@ -49,6 +49,10 @@ async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool
         origin = time.time() - daemon.clock.now()
         print(f"aerolearn: daemon clock t=0 at unix {origin:.3f}", flush=True)
         results = await daemon.run(lambda d: _sitl_session(d, cfg))
+    if daemon.recorder.data_lost:  # e.g. a full disk until the end: exit 1, not 0
+        print(f"\naerolearn: flight data lost: {daemon.recorder.data_lost}", file=sys.stderr,
+              flush=True)
+        return 1
     if results is None:
         print("\naerolearn: stopped by signal; data saved in", root, flush=True)
         return 130

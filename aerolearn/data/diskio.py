@@ -9,7 +9,15 @@ from pathlib import Path
 
 
 class DiskIO:
-    """The file operations of the writer thread, in one place so tests can make them fail."""
+    """The file operations of the writer thread, in one place so tests can make them fail.
+
+    ``AEROLEARN_FAULT_DISK_FULL=1`` in the environment (fault-injection tests of whole
+    processes) makes every write fail with ENOSPC, as on a full disk."""
+
+    _full = False  # subclasses of tests need not call __init__
+
+    def __init__(self) -> None:
+        self._full = os.environ.get("AEROLEARN_FAULT_DISK_FULL") == "1"
 
     def create(self, path: Path, exclusive: bool = True) -> int:
         flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
@@ -17,6 +25,8 @@ class DiskIO:
         return os.open(path, flags, 0o644)
 
     def pwrite(self, fd: int, data: bytes | bytearray | memoryview, offset: int) -> int:
+        if self._full:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return os.pwrite(fd, data, offset)
 
     def fsync(self, fd: int) -> None:

@@ -133,6 +133,7 @@ class Recorder:
         self._ep: tuple[int, EpisodeKind, EpisodeMeta] | None = None
         self._next_frame = 0
         self._closed = False
+        self._lost = ""
         register_probe("recorder", self._probe)
         log.info("recorder %s: %s", self.root, self.recovery)
         for lost in self.recovery.journals_lost:
@@ -247,9 +248,19 @@ class Recorder:
                 self.end_episode(None, interrupted=True)
             final = self._journal.close()
             if final.pending_episodes or final.queued_samples:
+                self._lost = (f"{final.queued_samples} ticks not journaled, "
+                              f"{final.pending_episodes} ended episodes not written ({final})")
                 log.error("recorder closed with data not on disk: %s", final)
             os.close(self._lock_fd)
         return self.status()
+
+    @property
+    def data_lost(self) -> str:
+        """After :meth:`close`: what flight data never reached the disk ("" if none).
+
+        Ticks that are in a journal file but not yet in a Parquet file are not lost (the
+        next start rebuilds them); ticks in neither are."""
+        return self._lost
 
     async def aclose(self) -> RecorderStatus:
         """:meth:`close` from the event loop (the blocking flush runs in a thread)."""
