@@ -161,6 +161,10 @@ class Recorder:
     def buffer(self) -> ReplayBuffer:
         return self._buffer
 
+    def episode_records(self) -> dict[int, EpisodeRecord]:
+        """Episode index → episodes.jsonl record of every episode stored so far (a copy)."""
+        return dict(self._dataset.records)
+
     @property
     def current_episode(self) -> int | None:
         return None if self._ep is None else self._ep[0]

@@ -16,8 +16,9 @@ Layout of ``--out DIR``::
     DIR/seed_000/done.json     written last: the seed is complete (resume skips it)
     DIR/results.csv|md         the tables, per seed and aggregated; DIR/*.png the figures
 
-Resuming: a seed without ``done.json`` is re-run from scratch (its partial folder is
-moved aside), finished seeds are kept, so an interrupted run continues where it stopped.
+Resuming: finished seeds (``done.json``) are kept; a seed without it continues in its own
+folder from the episodes already in its dataset — per episode and phase, not from scratch
+(see :func:`aerolearn.experiments.session.run_phases`): nothing is flown twice.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ import asyncio
 import csv
 import json
 import math
-import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -215,11 +215,8 @@ def run_experiment(cfg: AppConfig, out: Path, seeds: int) -> list[SeedSummary]:
     todo = [s for s in range(seeds) if not (out / f"seed_{s:03d}" / "done.json").exists()]
     progress = Progress(n_episodes(cfg) * len(todo), seeds)
     summaries = []
-    for s in todo:
-        root = out / f"seed_{s:03d}"
-        if root.exists():  # interrupted earlier: keep it aside, start the seed again
-            shutil.move(str(root), str(out / f"seed_{s:03d}.interrupted-{int(time.time())}"))
-        summaries.append(asyncio.run(_run_seed(cfg, s, root, progress)))
+    for s in todo:  # an interrupted seed resumes in its folder (run_phases skips what is done)
+        summaries.append(asyncio.run(_run_seed(cfg, s, out / f"seed_{s:03d}", progress)))
     progress.close()
     write_results(out, seeds)
     from aerolearn.experiments.plots import plot_experiment

@@ -8,6 +8,13 @@ of ``intervention_epochs`` (30, Algorithm 1's n_max) after each intervention epi
 new human samples → rollouts again.
 :func:`moving_protocol` continues on the moving pad: the stationary policy attempts it,
 3 intervention episodes, 10 epochs, the adapted policy attempts it.
+
+Resuming: :func:`run_phases` first looks for the plan's episodes in the dataset (each
+episode's note names its phase, controller and seed). The leading run of plan steps already
+stored, ended normally, is not flown again: their figures are read back from the stored
+ticks, a training the stop cut short (the policy version did not advance) is redone, and
+the session says so in one line. An episode interrupted by the stop stays in the dataset,
+flagged, and its step is flown again.
 """
 
 from __future__ import annotations
@@ -18,9 +25,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TextIO
 
-from aerolearn.core.types import EpisodeKind, StartPose
+from aerolearn.core.types import EpisodeKind, Source, StartPose
 from aerolearn.daemon.service import Daemon, EpisodeSpec, EpisodeStats
 from aerolearn.daemon.settings import AppConfig
+from aerolearn.data.dataset import EpisodeRecord
+from aerolearn.learning.uncertainty import Estimate
 from sitl.world.pad import PadConfig
 from sitl.world.starts import StartSets, paper_starts
 
@@ -108,25 +117,84 @@ def moving_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
 ProgressFn = Callable[[Phase, int, EpisodeStats], None]
 
 
-async def run_phases(
-    d: Daemon, phases: Sequence[Phase], *, seed: int, progress: ProgressFn | None = None
-) -> list[PhaseResult]:
-    """Fly every phase in order; train where a phase asks for it."""
-    results: list[PhaseResult] = []
+def plan_specs(phases: Sequence[Phase], seed: int) -> list[list[EpisodeSpec]]:
+    """Every phase's episodes as specs; episode seeds count up from ``seed * 100_003``."""
+    plan: list[list[EpisodeSpec]] = []
     episode_seed = seed * 100_003
     for phase in phases:
-        res = PhaseResult(phase)
-        for i, start in enumerate(phase.starts):
+        specs = []
+        for start in phase.starts:
             episode_seed += 1
-            spec = EpisodeSpec(
-                kind=phase.kind,
-                start=start,
-                seed=episode_seed,
-                phase=phase.name,
-                pad=phase.pad,
-                pilot_mode=phase.pilot_mode,
-                controller=phase.controller,
-            )
+            specs.append(EpisodeSpec(kind=phase.kind, start=start, seed=episode_seed,
+                                     phase=phase.name, pad=phase.pad,
+                                     pilot_mode=phase.pilot_mode, controller=phase.controller))
+        plan.append(specs)
+    return plan
+
+
+def completed_prefix(records: dict[int, EpisodeRecord],
+                     specs: Sequence[EpisodeSpec]) -> list[EpisodeRecord]:
+    """The stored records of the leading plan steps already flown to their end."""
+    by_step: dict[tuple[str, str, str], EpisodeRecord] = {}
+    for r in sorted(records.values(), key=lambda r: r.episode_index):
+        note = dict(kv.split("=", 1) for kv in r.meta.note.split() if "=" in kv)
+        if not r.interrupted and r.length:
+            key = (note.get("phase", ""), note.get("controller", ""), note.get("seed", ""))
+            by_step.setdefault(key, r)
+    done = []
+    for spec in specs:
+        found = by_step.get((spec.phase, spec.controller, str(spec.seed)))
+        if found is None:
+            break
+        done.append(found)
+    return done
+
+
+def stats_from_dataset(d: Daemon, spec: EpisodeSpec, record: EpisodeRecord) -> EpisodeStats:
+    """An episode's figures rebuilt from its stored ticks (as the tick path counted them)."""
+    st = EpisodeStats(spec=spec, index=record.episode_index,
+                      policy_version=record.meta.policy_version, outcome=record.outcome)
+    cols = d.recorder.buffer.episode_arrays(record.episode_index)
+    nan4 = (math.nan,) * 4
+    for src, u, buzz in zip(cols.source.tolist(), cols.uncertainty.tolist(),
+                            cols.cue_buzzer.tolist(), strict=True):
+        est = None if math.isnan(u) else Estimate(nan4, nan4, u, st.policy_version)
+        st.account(Source(src), est, d.dt_s, bool(buzz))
+    return st
+
+
+async def run_phases(
+    d: Daemon, phases: Sequence[Phase], *, seed: int, progress: ProgressFn | None = None,
+    resume: bool = True, out: TextIO | None = sys.stdout,
+) -> list[PhaseResult]:
+    """Fly every phase in order; train where a phase asks for it.
+
+    With ``resume`` the plan steps already in the dataset are skipped (module docstring)."""
+    plan = plan_specs(phases, seed)
+    flat = [s for p in plan for s in p]
+    done = completed_prefix(d.recorder.episode_records(), flat) if resume else []
+    if done and out is not None:
+        print(f"aerolearn: resuming: {len(done)} of {len(flat)} planned episodes already in "
+              f"the dataset (episodes {done[0].episode_index}-{done[-1].episode_index}), "
+              "continuing after them", file=out, flush=True)
+    results: list[PhaseResult] = []
+    k = 0
+    for phase, specs in zip(phases, plan, strict=True):
+        res = PhaseResult(phase)
+        train_at_end = False
+        for i, spec in enumerate(specs):
+            if k < len(done):  # flown before the restart
+                stats = stats_from_dataset(d, spec, done[k])
+                k += 1
+                res.episodes.append(stats)
+                # the stop came before this step's training took effect: train now
+                cut_short = k == len(done) and d.policy.version <= stats.policy_version
+                if cut_short and phase.train_each_episode and phase.train_epochs \
+                        and stats.human_ticks:
+                    res.trainings.append(str(await d.train(phase.train_epochs)))
+                train_at_end = cut_short and i == len(specs) - 1
+                continue
+            train_at_end = True
             stats = await d.fly_episode(spec)
             res.episodes.append(stats)
             if progress is not None:
@@ -135,11 +203,12 @@ async def run_phases(
                 res.trainings.append(
                     str(await d.train(phase.train_epochs))
                 )
-        if phase.train_epochs and not phase.train_each_episode:
+        if phase.train_epochs and not phase.train_each_episode and (train_at_end
+                                                                    or not specs):
             res.trainings.append(
                 str(await d.train(phase.train_epochs))
             )
-        if phase.calibrate_cues:
+        if phase.calibrate_cues:  # cue thresholds live in memory: again after a restart
             await d.calibrate_cues()
         results.append(res)
     return results
