@@ -219,9 +219,9 @@ class Recorder:
                 self.end_episode(None, interrupted=True)
             final = self._journal.close()
             if final.pending_episodes or final.queued_samples:
-                self._lost = (f"{final.queued_samples} ticks not journaled, "
-                              f"{final.pending_episodes} ended episodes not written ({final})")
                 log.error("recorder closed with data not on disk: %s", final)
+            if final.queued_samples:  # in no file at all (journaled ticks are rebuilt)
+                self._lost = f"{final.queued_samples} ticks in no file ({final})"
             os.close(self._lock_fd)
         return self.status()
 

@@ -209,6 +209,7 @@ def test_disk_full_keeps_recording_in_memory_and_reports(tmp_path: Path) -> None
     assert len(read_journal(journal_path(tmp_path / "journal", 2)).samples) == 10
     assert not rec.status().journal.failing
     rec.close()  # ends episode 2 as interrupted
+    assert rec.data_lost == ""  # the disk came back: everything reached it
     with Recorder.open(tmp_path, 4, FAST) as again:
         assert [s.length for s in again.buffer.episodes()] == [20, 30, 10]
         assert read_episode_record(episode_path(tmp_path, 2)).interrupted
@@ -379,3 +380,12 @@ def test_a_discarded_journal_is_a_warning_and_counted(
     info = dataset_info(tmp_path)
     assert info.discarded_journals == ("episode_000001.journal.corrupt",)
     assert "WARNING: 1 journals discarded" in str(info)
+
+
+def test_data_still_in_memory_at_close_is_reported_as_lost(tmp_path: Path) -> None:
+    io = FlakyIO()
+    rec = Recorder.open(tmp_path, 4, dataclasses.replace(FAST, close_timeout_s=0.3), io=io)
+    io.full = True
+    record_episode(rec, EpisodeKind.DEMONSTRATION, 25, 0.0)
+    rec.close()
+    assert rec.data_lost.startswith("25 ticks in no file") and "No space" in rec.data_lost
