@@ -165,18 +165,19 @@ def stats_from_dataset(d: Daemon, spec: EpisodeSpec, record: EpisodeRecord) -> E
 
 async def run_phases(
     d: Daemon, phases: Sequence[Phase], *, seed: int, progress: ProgressFn | None = None,
-    resume: bool = True, out: TextIO | None = sys.stdout,
+    resume: bool = True, out: TextIO | None = None,
 ) -> list[PhaseResult]:
     """Fly every phase in order; train where a phase asks for it.
 
-    With ``resume`` the plan steps already in the dataset are skipped (module docstring)."""
+    With ``resume`` the plan steps already in the dataset are skipped (module docstring),
+    and one line to ``out`` (default stdout) says so."""
     plan = plan_specs(phases, seed)
     flat = [s for p in plan for s in p]
     done = completed_prefix(d.recorder.episode_records(), flat) if resume else []
-    if done and out is not None:
+    if done:
         print(f"aerolearn: resuming: {len(done)} of {len(flat)} planned episodes already in "
               f"the dataset (episodes {done[0].episode_index}-{done[-1].episode_index}), "
-              "continuing after them", file=out, flush=True)
+              "continuing after them", file=out or sys.stdout, flush=True)
     results: list[PhaseResult] = []
     k = 0
     for phase, specs in zip(phases, plan, strict=True):
