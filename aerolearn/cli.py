@@ -1,7 +1,8 @@
 """``aerolearn`` command line: run the daemon, train, calibrate, inspect data, drive the SITL.
 
-Errors the operator can fix (bad configuration, refused checkpoint, missing data) print one
-clear line to stderr and exit with status 2 — never a traceback.
+Errors the operator can fix (bad configuration or option, refused checkpoint, missing or
+unwritable data) print one clear line to stderr naming the key or option and exit with
+status 2 — never a traceback.
 """
 
 from __future__ import annotations
@@ -13,64 +14,78 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from aerolearn.core.argparsing import EXIT_USAGE, Parser, int_in, print_error
 from aerolearn.core.errors import AerolearnError
 
-EXIT_USAGE = 2
+log = logging.getLogger("aerolearn")
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = "configs/sitl.toml"
+CONFIG_HELP = "daemon configuration (TOML; relative paths: cwd, then the repository)"
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="aerolearn", description=__doc__)
-    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
-    sub = p.add_subparsers(dest="cmd", required=True)
+def _parser() -> Parser:
+    p = Parser(prog="aerolearn", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="log at INFO level (default: WARNING)")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND", parser_class=Parser)
 
     run = sub.add_parser("run", help="run the daemon (default config: the SITL session)")
-    run.add_argument("--config", default="configs/sitl.toml")
-    run.add_argument("--data-dir", default=None, help="override [run] data_dir")
-    run.add_argument("--seed", type=int, default=None, help="override [run] seed")
-    run.add_argument("--fresh", action="store_true", help="start from an empty data dir")
+    run.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
+    run.add_argument("--data-dir", default=None,
+                     help="where the dataset and policies go (default: [run] data_dir)")
+    run.add_argument("--seed", type=int_in(0), default=None,
+                     help="session seed, >= 0 (default: [run] seed)")
+    run.add_argument("--fresh", action="store_true",
+                     help="delete the data dir first (default: continue it)")
 
     tr = sub.add_parser("train", help="train a policy offline from a dataset folder")
     tr.add_argument("dataset", help="a dataset folder (…/dataset) written by the daemon")
     tr.add_argument("--out", required=True, help="policy store folder to write the new version to")
-    tr.add_argument("--config", default="configs/sitl.toml")
-    tr.add_argument("--epochs", type=int, default=None)
+    tr.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
+    tr.add_argument("--epochs", type=int_in(1, 100_000), default=None,
+                    help="epochs, 1..100000 (default: [trainer] initial_epochs)")
 
     cal = sub.add_parser("calibrate", help="cue thresholds from a policy's uncertainty on demos")
-    cal.add_argument("dataset")
+    cal.add_argument("dataset", help="a dataset folder with demonstration episodes")
     cal.add_argument("--policies", required=True, help="policy store folder")
-    cal.add_argument("--config", default="configs/sitl.toml")
+    cal.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
 
     ds = sub.add_parser("dataset", help="inspect a recorded dataset")
-    ds_sub = ds.add_subparsers(dest="ds_cmd", required=True)
+    ds_sub = ds.add_subparsers(dest="ds_cmd", required=True, metavar="ACTION",
+                               parser_class=Parser)
     info = ds_sub.add_parser("info", help="episodes, samples, outcomes")
-    info.add_argument("dataset")
+    info.add_argument("dataset", help="a dataset folder (…/dataset)")
 
     sitl = sub.add_parser(
-        "sitl", help="the SITL: 'demo', or a vehicle endpoint: --mavlink URL --gcs URL | rosflight",
-        description="aerolearn sitl demo | aerolearn sitl --mavlink udpout:127.0.0.1:14540 "
-        "--gcs udpout:127.0.0.1:14550 [...] | aerolearn sitl rosflight [...] "
-        "(see python -m sitl.endpoints.cli --help)")
-    sitl.add_argument("what", nargs="?", default=None, help="'demo' for the pilot demo")
+        "sitl", help="the SITL: 'demo', or a vehicle endpoint (aerolearn sitl --help)",
+        description="aerolearn sitl demo | aerolearn sitl [px4|rosflight] [options]: "
+        "`aerolearn sitl --help` lists the endpoint's options")
+    sitl.add_argument("what", choices=["demo"], help="the pilot demo (a pygame window)")
 
     exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
-    exp.add_argument("which", choices=["paper"])
-    exp.add_argument("--seeds", type=int, default=5)
-    exp.add_argument("--out", default="runs/paper")
-    exp.add_argument("--config", default="configs/sitl.toml")
-    exp.add_argument("--quick", action="store_true", help="reduced protocol (tests, smoke runs)")
+    exp.add_argument("which", choices=["paper"], help="the experiment to run")
+    exp.add_argument("--seeds", type=int_in(1, 100), default=5,
+                     help="number of seeds, 1..100 (seeds 0..N-1; finished ones are kept)")
+    exp.add_argument("--out", default="runs/paper", help="output folder")
+    exp.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
+    exp.add_argument("--quick", action="store_true",
+                     help="reduced protocol for tests and smoke runs (default: the full one)")
 
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
-    plot.add_argument("dir")
+    plot.add_argument("dir", help="an experiment folder (seed_XXX/ with their datasets)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["sitl"] and argv[1:2] not in (["demo"], ["-h"], ["--help"]):
+    if argv[:1] == ["sitl"] and argv[1:2] != ["demo"]:
         from sitl.endpoints.cli import main as endpoint_main  # its own option parser
 
         return int(endpoint_main(argv[1:]) or 0)
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a one-line parse error (2)
+        return int(exc.code or 0)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -78,14 +93,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _dispatch(args)
     except AerolearnError as exc:
-        print(f"aerolearn: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return print_error("aerolearn", exc)
+    except OSError as exc:  # the environment (permissions, read-only disk), not a bug
+        log.debug("OS error", exc_info=True)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return print_error("aerolearn", f"{where}{exc.strerror or exc}")
     except KeyboardInterrupt:
         print("aerolearn: interrupted", file=sys.stderr)
         return 130
 
 
+def _preflight(args: argparse.Namespace) -> None:
+    """Checks that need no heavy import (torch): the --config file is a readable regular
+    file (a FIFO would block), the output folders given as options are writable."""
+    from aerolearn.core.config import check_writable_dir, read_regular_file, resolve_config_path
+
+    if getattr(args, "config", None) is not None:
+        read_regular_file(resolve_config_path(args.config, REPO), key="--config",
+                          source=args.config)
+    for cmd, flag, dest in (("run", "--data-dir", "data_dir"), ("experiment", "--out", "out")):
+        value = getattr(args, dest, None) if args.cmd == cmd else None
+        if value:
+            check_writable_dir(flag, Path(value))
+
+
 def _dispatch(args: argparse.Namespace) -> int:
+    _preflight(args)
+    if getattr(args, "config", None) is not None:  # the file itself: errors name --config
+        from aerolearn.daemon.settings import load_settings
+
+        load_settings(args.config, key="--config")
     if args.cmd == "run":
         from aerolearn.commands import cmd_run
 
@@ -99,12 +136,9 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return cmd_calibrate(args.dataset, args.policies, args.config)
     if args.cmd == "dataset":
-        from aerolearn.data.dataset_info import dataset_info
+        from aerolearn.commands import cmd_dataset_info
 
-        if not (Path(args.dataset) / "data").is_dir():
-            raise AerolearnError(f"{args.dataset} is not a dataset folder (no data/ inside)")
-        print(dataset_info(Path(args.dataset)))
-        return 0
+        return cmd_dataset_info(args.dataset)
     if args.cmd == "sitl":
         from sitl.demo import run_demo
 
@@ -123,3 +157,6 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+__all__ = ["EXIT_USAGE", "main"]

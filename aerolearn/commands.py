@@ -9,7 +9,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from aerolearn.core.errors import AerolearnError
+from aerolearn.core.config import check_writable_dir
+from aerolearn.core.errors import AerolearnError, ConfigError
 from aerolearn.daemon.app import open_daemon
 from aerolearn.daemon.service import Daemon, EpisodeStats
 from aerolearn.daemon.settings import AppConfig, load_settings
@@ -31,10 +32,17 @@ def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
     cfg = load_settings(path)
     run = cfg.run
     if data_dir is not None:
-        run = replace(run, data_dir=data_dir)
+        try:
+            run = replace(run, data_dir=data_dir)
+        except ConfigError as exc:
+            raise ConfigError("--data-dir", exc.detail) from None
     if seed is not None:
         run = replace(run, seed=seed)
     return replace(cfg, run=run)
+
+
+def _data_dir_key(data_dir: str | None) -> str:
+    return "--data-dir" if data_dir is not None else "run.data_dir"
 
 
 async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool) -> int:
@@ -43,6 +51,10 @@ async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool
     root = Path(cfg.run.data_dir)
     if fresh and root.exists():
         shutil.rmtree(root)
+    key, source = _data_dir_key(data_dir), "" if data_dir is not None else cfg.source
+    for folder in (root, root / "dataset", root / "policies"):
+        if folder == root or folder.is_dir():
+            check_writable_dir(key, folder, source)
     print(f"aerolearn: {cfg.source} — link {cfg.link_type}, data in {root}", flush=True)
     t0 = time.perf_counter()
     async with open_daemon(cfg) as daemon:
@@ -84,10 +96,24 @@ async def _sitl_session(d: Daemon, cfg: AppConfig) -> list[PhaseResult]:
     return results
 
 
-def load_buffer(root: Path, state_dim: int) -> ReplayBuffer:
-    """Every episode of a dataset folder in a fresh replay buffer."""
+def check_dataset_dir(root: Path) -> None:
+    """Refuse a path that is not a dataset folder written by the daemon."""
     if not (root / "data").is_dir():
         raise AerolearnError(f"{root} is not a dataset folder (no data/ inside)")
+
+
+def cmd_dataset_info(dataset: str) -> int:
+    """``aerolearn dataset info``: the dataset's summary."""
+    from aerolearn.data.dataset_info import dataset_info
+
+    check_dataset_dir(Path(dataset))
+    print(dataset_info(Path(dataset)))
+    return 0
+
+
+def load_buffer(root: Path, state_dim: int) -> ReplayBuffer:
+    """Every episode of a dataset folder in a fresh replay buffer."""
+    check_dataset_dir(root)
     buffer = ReplayBuffer(state_dim)
     for cols in load_dataset(root):
         if cols.state_dim != state_dim:
@@ -119,7 +145,15 @@ async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> 
     from aerolearn.learning.policy_runtime import PolicyRuntime
 
     cfg = load_settings(config)
+    if epochs is not None and epochs < 1:
+        raise ConfigError("--epochs", f"must be >= 1, got {epochs}", value=epochs)
     buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
+    need = 2 * cfg.trainer.batch_size  # what the trainer itself refuses below
+    if buffer.human_count < need:
+        raise AerolearnError(f"{dataset} holds {buffer.human_count} human samples; training "
+                             f"needs at least {need} (2 × [trainer] batch_size): record "
+                             "demonstrations or interventions first")
+    check_writable_dir("--out", Path(out))
     rt = PolicyRuntime(cfg, out)
     await rt.start()
     try:

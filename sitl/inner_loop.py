@@ -31,6 +31,18 @@ from sitl.physics.dynamics import quat_from_euler
 from sitl.physics.params import ROTOR_SPINS, VehicleParams
 from sitl.physics.plant import GRAVITY_MPS2
 
+INNER_LOOP_LIMITS: dict[str, tuple[float, float]] = {
+    "max_speed_xy_mps": (0.1, 20.0), "max_speed_up_mps": (0.1, 10.0),
+    "max_speed_down_mps": (0.1, 5.0), "max_yaw_rate_rad_s": (0.1, 6.3),
+    "max_rate_rad_s": (0.5, 31.4),  # PX4 MC_*RATE_MAX goes to 1800°/s
+    "vel_xy_p": (0.1, 20.0), "vel_xy_i": (0.0, 20.0), "vel_xy_i_max_mps2": (0.0, 20.0),
+    "vel_z_p": (0.1, 40.0), "vel_z_i": (0.0, 40.0), "vel_z_i_max_mps2": (0.0, 20.0),
+    "att_p": (0.5, 50.0), "att_yaw_p": (0.1, 30.0),
+    "rate_p": (1.0, 200.0), "rate_i": (0.0, 400.0), "rate_d": (0.0, 5.0),
+    "rate_i_max_rad_s2": (0.0, 500.0), "yaw_rate_p": (0.5, 100.0), "yaw_rate_i": (0.0, 100.0),
+}
+"""Bounds of the inner-loop limits and gains (lo, hi); defaults sit well inside."""
+
 
 @dataclass(frozen=True)
 class InnerLoopConfig:
@@ -66,10 +78,12 @@ class InnerLoopConfig:
             check_positive(name, getattr(self, name))
         check_range("max_tilt_rad", self.max_tilt_rad, 0.05, 1.2)
         check_range("thrust_min_frac", self.thrust_min_frac, 0.0, 0.5)
-        for name in ("vel_xy_p", "vel_xy_i", "vel_xy_i_max_mps2", "vel_z_p", "vel_z_i",
-                     "vel_z_i_max_mps2", "att_p", "att_yaw_p", "rate_p", "rate_i", "rate_d",
-                     "rate_i_max_rad_s2", "yaw_rate_p", "yaw_rate_i"):
-            check_range(name, getattr(self, name), 0.0)
+        gain = ("a P gain of 0 leaves the axis uncontrolled; the top is ~10x the PX4-like "
+                "default, past which the discrete loop goes unstable")
+        for name, (lo, hi) in INNER_LOOP_LIMITS.items():
+            why = "a speed or rate a multirotor autopilot allows" if name.startswith("max_") \
+                else gain
+            check_range(name, getattr(self, name), lo, hi, why)
 
 
 class Gains(NamedTuple):

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.config import check_file, check_positive, check_range
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import (
     LandingOutcome,
@@ -79,8 +79,16 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         check_range("physics_hz", self.physics_hz, 50.0, 10000.0)
+        check_file("vehicle_file", resolve_path(self.vehicle_file))
         for name in ("max_episode_s", "geofence_half_m", "ceiling_m", "crash_speed_mps"):
             check_positive(name, getattr(self, name))
+        check_range("max_episode_s", self.max_episode_s, None, 3600.0, "s of simulated flight")
+        check_range("geofence_half_m", self.geofence_half_m, None, 1000.0, "m")
+        check_range("ceiling_m", self.ceiling_m, None, 120.0, "m, the small-drone ceiling")
+        check_range("crash_speed_mps", self.crash_speed_mps, None, 20.0, "m/s")
+        for name in ("mocap_hz", "altitude_hz", "target_hz"):
+            check_range(f"sensors.{name}", getattr(self.sensors, name), None, self.physics_hz,
+                        "Hz; sensors are sampled in the physics loop, at most physics_hz")
         check_range("crash_tilt_rad", self.crash_tilt_rad, 0.1, math.pi)
         for key, hz in (("inner_loop.rate_loop_hz", self.inner_loop.rate_loop_hz),
                         ("inner_loop.velocity_loop_hz", self.inner_loop.velocity_loop_hz),

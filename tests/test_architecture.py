@@ -47,7 +47,9 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.daemon": AEROLEARN_LOW,
     # the composition root and its settings build the simulated pilot when configured
     "aerolearn.daemon.app": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
-    "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
+    # ... and check the session's episode counts against the start poses it can fly
+    "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT,
+                                  "sitl.world.starts"),
     "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_BASE),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),
     "aerolearn.commands": ("aerolearn",),

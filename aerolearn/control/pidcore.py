@@ -53,6 +53,10 @@ class PidGains:
         for key in ("kp", "ki", "kd", "tau_s"):
             if math.isnan(getattr(self, key)):
                 raise ConfigError(key, "must not be NaN", value=math.nan)
+        for key in ("kp", "ki", "kd"):
+            check_range(key, getattr(self, key), None, 1000.0,
+                        "a loop gain; far above any flyable tuning of these loops")
+        check_range("tau_s", self.tau_s, None, 10.0, "s, a derivative filter time constant")
 
 
 def dirty_derivative_step(

@@ -88,7 +88,7 @@ class MracAxisModel:
             check_positive(f"poles_rad_s[{i}]", p)
         for i, z in enumerate(self.zeros_rad_s):
             check_positive(f"zeros_rad_s[{i}]", z)
-        check_range("gamma", self.gamma, 0.0, None)
+        check_range("gamma", self.gamma, 0.0, 100.0, "an adaptation gain")
         check_positive("theta_limit", self.theta_limit)
         check_positive("out_limit", self.out_limit)
 
@@ -132,9 +132,16 @@ class ReefConfig:
 
     def __post_init__(self) -> None:
         check_range("hover_throttle", self.hover_throttle, 0.05, 0.95)
+        for axis in ("u", "v", "w", "altitude", "yaw"):
+            if not getattr(self, axis).kp > 0:
+                raise ConfigError(f"{axis}.kp", "got 0; must be > 0 (a P gain of 0 leaves "
+                                  "the axis uncontrolled)", value=0.0)
         for key in ("max_roll_rad", "max_pitch_rad", "max_yaw_rate_rad_s", "max_w_mps",
                     "altitude_lead_m", "yaw_lead_rad"):
             check_positive(key, getattr(self, key))
+        for key, hi in (("max_roll_rad", 1.2), ("max_pitch_rad", 1.2), ("max_yaw_rate_rad_s", 6.3),
+                        ("max_w_mps", 10.0), ("altitude_lead_m", 10.0), ("yaw_lead_rad", 3.2)):
+            check_range(key, getattr(self, key), None, hi, "tilt ≤ ~70°, a multirotor's rates")
 
 
 def hover_throttle_for(mass_kg: float, max_thrust_n: float, *, quadratic: bool = False) -> float:

@@ -68,7 +68,10 @@ class CueConfig:
         if len(set(pins)) != len(pins):
             raise ConfigError("led_pins", f"pins must be distinct, got {list(pins)}", value=pins)
         check_positive("terminal_rate_hz", self.terminal_rate_hz)
+        check_range("terminal_rate_hz", self.terminal_rate_hz, None, 100.0,
+                    "Hz; a terminal redraw faster than this only flickers")
         check_positive("terminal_line_period_s", self.terminal_line_period_s)
+        check_range("terminal_line_period_s", self.terminal_line_period_s, None, 60.0, "s")
         check_range("terminal_bar_width", self.terminal_bar_width, 1, 200)
 
 

@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from typing import Any
 
 from gpiozero import Buzzer, LEDBarGraph
+from gpiozero.exc import BadPinFactory, GPIOZeroError, PinFactoryFallback
 
+from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
 
@@ -23,13 +26,25 @@ class GpioCueSink:
     """LEDs on ``cfg.led_pins`` (lowest level first) and a buzzer on ``cfg.buzzer_pin``."""
 
     def __init__(self, cfg: CueConfig, *, pin_factory: Any = None) -> None:
-        self._bar = LEDBarGraph(
-            *cfg.led_pins, active_high=cfg.active_high, pin_factory=pin_factory
-        )
+        try:
+            with warnings.catch_warnings():  # the fallback chain warns once per library
+                warnings.simplefilter("ignore", PinFactoryFallback)
+                self._bar = LEDBarGraph(
+                    *cfg.led_pins, active_high=cfg.active_high, pin_factory=pin_factory
+                )
+        except BadPinFactory:
+            raise ConfigError("cues.type", "'gpiozero' found no pin library: install lgpio "
+                              "(pip install 'aerolearn[pi]') on the Pi, or set "
+                              "GPIOZERO_PIN_FACTORY=mock to run without pins") from None
+        except GPIOZeroError as exc:
+            raise ConfigError("cues.led_pins", f"gpiozero refused the pins: {exc}") from None
         try:
             self._buzzer = Buzzer(
                 cfg.buzzer_pin, active_high=cfg.buzzer_active_high, pin_factory=pin_factory
             )
+        except GPIOZeroError as exc:
+            self._bar.close()
+            raise ConfigError("cues.buzzer_pin", f"gpiozero refused the pin: {exc}") from None
         except BaseException:
             self._bar.close()
             raise

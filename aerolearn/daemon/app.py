@@ -53,6 +53,12 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
     return make_gamepad(cfg.gamepad, pilot=pilot, truth=sim.truth)
 
 
+def _data_dir_error(cfg: AppConfig, root: Path, exc: OSError) -> ConfigError:
+    where = exc.filename or root
+    return ConfigError("run.data_dir", f"{str(root)!r} is not a writable folder ({where}: "
+                       f"{exc.strerror or exc})", source=cfg.source)
+
+
 @asynccontextmanager
 async def open_daemon(
     cfg: AppConfig,
@@ -66,15 +72,21 @@ async def open_daemon(
     ``gamepad`` / ``cues`` replace the configured backends (tests, tools)."""
     pin_threads(cfg.run.torch_threads)
     root = Path(data_dir or cfg.run.data_dir)
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _data_dir_error(cfg, root, exc) from None
     clock = _clock_for(cfg)
     link_cfg_cls, link_cls = cfg.link_classes()
     del link_cfg_cls
     link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
     cues = cues if cues is not None else make_cue_sink(cfg.cues)
-    recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
-                             fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
+    try:
+        recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
+                                 fps=cfg.run.tick_hz, state_names=cfg.features.input_names)
+    except OSError as exc:
+        raise _data_dir_error(cfg, root, exc) from None
     policy = PolicyRuntime(cfg, root / "policies")
     await policy.start()
     baselines = {name: cls() for name, cls in BASELINES.items()}

@@ -63,7 +63,8 @@ class ArbiterConfig:
     max_reused_ticks: int = 1
 
     def __post_init__(self) -> None:
-        check_range("pad_stale_s", self.pad_stale_s, 0.0, 5.0)
+        check_range("pad_stale_s", self.pad_stale_s, 0.01, 5.0,
+                    "s; 0 would make every pad estimate stale, so the policy never flies")
         check_range("max_reused_ticks", self.max_reused_ticks, 0, 10)
 
 

@@ -31,6 +31,18 @@ from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import HOLD, VehicleState, VelocityCommand
 
+ENVELOPE_LIMITS: dict[str, tuple[float, str]] = {
+    "max_horizontal_mps": (20.0, "m/s; PX4's MPC_XY_VEL_MAX default is 12"),
+    "max_up_mps": (10.0, "m/s; PX4's MPC_Z_VEL_MAX_UP allows up to 8"),
+    "max_down_mps": (5.0, "m/s; PX4's MPC_Z_VEL_MAX_DN allows up to 4"),
+    "max_yaw_rate_rad_s": (6.3, "rad/s, one turn per second"),
+    "home_north_m": (1000.0, "m from the origin, within visual line of sight"),
+    "home_east_m": (1000.0, "m from the origin, within visual line of sight"),
+    "geofence_half_m": (1000.0, "m, within visual line of sight of the operator"),
+    "ceiling_m": (120.0, "m, the 400 ft ceiling for small drones in the EU and US"),
+}
+"""Upper bounds a landing session's envelope is refused above (key: bound, reason)."""
+
 
 @dataclass(frozen=True, slots=True)
 class EnvelopeConfig:
@@ -61,6 +73,10 @@ class EnvelopeConfig:
         for key in ("home_north_m", "home_east_m"):
             if not math.isfinite(getattr(self, key)):
                 raise ConfigError(key, f"got {getattr(self, key)!r}; must be finite")
+        for key, (hi, why) in ENVELOPE_LIMITS.items():
+            check_range(key, getattr(self, key), None, hi, why)
+        check_range("slow_descent_alt_m", self.slow_descent_alt_m, None, self.ceiling_m,
+                    "m, below the ceiling")
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,11 +15,14 @@ from typing import Any
 from aerolearn.core.config import (
     check_choice,
     check_cpus,
+    check_dir_name,
+    check_increasing,
     check_positive,
     check_range,
     from_mapping,
     load_backend,
     load_toml,
+    resolve_config_path,
 )
 from aerolearn.core.errors import ConfigError
 from aerolearn.cues import CueConfig
@@ -33,6 +36,14 @@ from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import PolicyConfig
 from aerolearn.learning.trainer import TrainerConfig
 from sitl.pilot import PilotConfig
+from sitl.world.starts import paper_starts
+
+_STARTS = paper_starts()
+STARTS_AVAILABLE = {"demos": len(_STARTS.demos), "rollouts": len(_STARTS.rollouts),
+                    "intervention_episodes": len(_STARTS.interventions),
+                    "moving_interventions": 4 * len(_STARTS.interventions)}
+"""How many episodes of each kind the session can fly: one distinct start pose each
+(the moving-pad interventions cycle the intervention starts up to four times)."""
 
 LINKS: dict[str, tuple[str, str]] = {
     "sim": ("aerolearn.links.sim_link:SimLinkConfig", "aerolearn.links.sim_link:SimLink"),
@@ -69,14 +80,27 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         check_range("tick_hz", self.tick_hz, 5.0, 500.0)
+        check_range("seed", self.seed, 0, None, "seeds are non-negative")
         check_range("realtime_priority", self.realtime_priority, 0, 99)
         check_cpus("cpus", self.cpus)
+        check_dir_name("data_dir", self.data_dir)
         check_positive("inference_deadline_s", self.inference_deadline_s)
+        check_range("inference_deadline_s", self.inference_deadline_s, None, 1.0,
+                    "s; a later action is stale: 1 s is 50 ticks at 50 Hz")
         check_positive("episode_setup_timeout_s", self.episode_setup_timeout_s)
+        check_range("episode_setup_timeout_s", self.episode_setup_timeout_s, None, 600.0,
+                    "s; take-off and flying to the start take well under 10 min")
         check_positive("max_episode_wall_s", self.max_episode_wall_s)
+        check_range("max_episode_wall_s", self.max_episode_wall_s, None, 3600.0,
+                    "s; one landing episode, longer than a battery lasts at 1 h")
         check_range("torch_threads", self.torch_threads, 1, 64)
-        check_positive("pad_size_m", self.pad_size_m)
-        check_positive("base_square_m", self.base_square_m)
+        check_range("pad_size_m", self.pad_size_m, 0.1, 20.0, "m, the pad's side")
+        check_range("base_square_m", self.base_square_m, 0.01, self.pad_size_m,
+                    "m, the scored square inside the pad")
+
+
+MAX_UNCERTAINTY = 100.0
+"""Largest configurable cue threshold (m²/s²)."""
 
 
 @dataclass(frozen=True)
@@ -93,18 +117,26 @@ class CueLevelsConfig:
 
     def __post_init__(self) -> None:
         check_choice("recalibrate", self.recalibrate, ("never", "first", "every"))
-        check_range("target_buzzer_rate", self.target_buzzer_rate, 0.0, 1.0)
-        check_range("calibrate_buzzer_quantile", self.calibrate_buzzer_quantile, 0.0, 1.0)
+        check_range("target_buzzer_rate", self.target_buzzer_rate, 1e-6, 0.999,
+                    "fraction of ticks; the same bounds calibration uses")
         if len(self.calibrate_quantiles) != len(self.led_thresholds):
             raise ConfigError(
                 "calibrate_quantiles",
                 f"needs one quantile per LED ({len(self.led_thresholds)}), "
                 f"got {len(self.calibrate_quantiles)}",
             )
-        try:
-            self.initial_thresholds()
-        except ConfigError as exc:
-            raise ConfigError("led_thresholds", exc.detail) from None
+        for i, q in enumerate(self.calibrate_quantiles):
+            check_range(f"calibrate_quantiles[{i}]", q, 0.0, 1.0, "a quantile")
+        check_increasing("calibrate_quantiles", self.calibrate_quantiles)
+        check_range("calibrate_buzzer_quantile", self.calibrate_buzzer_quantile,
+                    self.calibrate_quantiles[-1], 1.0,
+                    "a quantile, at least the last of calibrate_quantiles")
+        self.initial_thresholds()  # its errors name led_thresholds[i] or buzzer_threshold
+        why = ("m²/s², a sum of three velocity variances; commands of a few m/s never "
+               "reach it, so the cue could never fire")
+        for i, t in enumerate(self.led_thresholds):
+            check_range(f"led_thresholds[{i}]", t, None, MAX_UNCERTAINTY, why)
+        check_range("buzzer_threshold", self.buzzer_threshold, None, MAX_UNCERTAINTY, why)
 
     def initial_thresholds(self) -> CueThresholds:
         return CueThresholds(self.led_thresholds, self.buzzer_threshold)
@@ -125,11 +157,14 @@ class SessionConfig:
     live_status: bool = True
 
     def __post_init__(self) -> None:
-        check_range("demos", self.demos, 1, 1000)
-        check_range("rollouts", self.rollouts, 0, 1000)
-        check_range("intervention_episodes", self.intervention_episodes, 0, 1000)
-        check_range("moving_interventions", self.moving_interventions, 0, 1000)
+        check_range("starts_seed", self.starts_seed, 0, None, "seeds are non-negative")
+        lo = {"demos": 1}
+        for key, most in STARTS_AVAILABLE.items():
+            check_range(key, getattr(self, key), lo.get(key, 0), most,
+                        f"the session has {most} distinct start poses for these")
         check_positive("moving_speed_mps", self.moving_speed_mps)
+        check_range("moving_speed_mps", self.moving_speed_mps, None, 5.0,
+                    "m/s; a towed pad the vehicle can follow (the paper's is 0.25 m/s)")
 
 
 @dataclass(frozen=True)
@@ -185,8 +220,20 @@ def settings_from_mapping(data: dict[str, Any], source: str = "") -> AppConfig:
     kwargs["link_type"] = link_type
     kwargs["link"] = from_mapping(cfg_cls, link_table, prefix="link", source=source)
     app = AppConfig(**kwargs)
+    check_uncertainty_used(app.policy, source)
     # The arbiter maps sticks with the gamepad's own shape: one source of truth.
     return replace(app, arbiter=replace(app.arbiter, shape=app.gamepad.shape))
+
+
+def check_uncertainty_used(policy: PolicyConfig, source: str = "") -> None:
+    """The daemon's cues (and the pilot's interventions) are driven by MC-dropout
+    uncertainty: without dropout it is identically 0 and no cue could ever fire."""
+    why = "MC-dropout drives the cues; without dropout the uncertainty is always 0"
+    try:
+        check_range("dropout_p", policy.dropout_p, 0.01, 0.95, why)
+        check_range("dropout_layers", policy.dropout_layers, 1, len(policy.hidden), why)
+    except ConfigError as exc:
+        raise exc.with_prefix("policy", source) from None
 
 
 def _section_class(f: Any) -> Any:
@@ -194,9 +241,9 @@ def _section_class(f: Any) -> Any:
     return type(factory())
 
 
-def load_settings(path: str | Path) -> AppConfig:
-    """Read and check a daemon configuration file (relative paths: cwd, then repo root)."""
-    p = Path(path)
-    if not p.exists() and not p.is_absolute() and (ROOT / p).exists():
-        p = ROOT / p
-    return settings_from_mapping(load_toml(p), source=str(path))
+def load_settings(path: str | Path, *, key: str = "<file>") -> AppConfig:
+    """Read and check a daemon configuration file (relative paths: cwd, then repo root).
+
+    ``key`` names where the path came from in errors about the file itself (``--config``)."""
+    p = resolve_config_path(path, ROOT)
+    return settings_from_mapping(load_toml(p, key=key, source=str(path)), source=str(path))

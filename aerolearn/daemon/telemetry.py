@@ -49,6 +49,10 @@ class AltitudeFilterConfig:
                     "init_vz_std_mps", "init_bias_std_mps2", "max_dt_s"):
             check_positive(key, getattr(self, key))
         check_range("gate_sigma", self.gate_sigma, 1.0, 100.0)
+        for key, hi in (("accel_noise_mps2", 50.0), ("bias_walk_mps2_per_sqrt_s", 5.0),
+                        ("alt_noise_m", 10.0), ("init_vz_std_mps", 20.0),
+                        ("init_bias_std_mps2", 10.0), ("max_dt_s", 5.0)):
+            check_range(key, getattr(self, key), None, hi, "a physical noise level or gap")
         check_range("max_consecutive_rejects", self.max_consecutive_rejects, 1, 10_000)
 
 
@@ -164,7 +168,9 @@ class TelemetryConfig:
 
     def __post_init__(self) -> None:
         check_positive("stale_s", self.stale_s)
-        check_range("land_s", self.land_s, self.stale_s, None)
+        check_range("stale_s", self.stale_s, None, 5.0, "s; older telemetry cannot steer")
+        check_range("land_s", self.land_s, self.stale_s, 30.0,
+                    "s, at least stale_s; a lost link must end in a hold or landing")
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,7 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from aerolearn.core.config import check_positive
+from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.errors import ConfigError, JournalError
 from aerolearn.core.types import Sample
 from aerolearn.data.diskio import DiskIO
@@ -73,6 +73,10 @@ class JournalConfig:
     def __post_init__(self) -> None:
         for key in ("fsync_interval_s", "batch_interval_s", "retry_interval_s", "close_timeout_s"):
             check_positive(key, getattr(self, key))
+        check_range("fsync_interval_s", self.fsync_interval_s, None, 1.0,
+                    "s; the journal promises to lose at most 1 s of flight data")
+        check_range("retry_interval_s", self.retry_interval_s, None, 60.0, "s")
+        check_range("close_timeout_s", self.close_timeout_s, None, 600.0, "s")
         if self.batch_interval_s > self.fsync_interval_s:
             raise ConfigError(
                 "batch_interval_s",

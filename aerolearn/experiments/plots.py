@@ -370,6 +370,10 @@ def plot_experiment(out: Path) -> list[Path]:
     first = next((r for r in runs if r.seed == 0), runs[0])
     panels = [(c, load_tracks(first, c, "static")) for c in ("Rollout", "Interventions", "R.A.I.")]
     moving = {c: load_tracks(first, c, "moving") for c in res.MOVING_ORDER}
+    if not any(t for _, t in panels) and not any(moving.values()):
+        raise AerolearnError(f"{first.root / 'dataset'}: no stored episodes to draw the "
+                             "trajectory figures from; nothing written (plot needs the seeds' "
+                             "datasets as `aerolearn experiment` leaves them)")
     figures = {
         "landing_static.png": landing_figure(runs),
         "trajectories_uncertainty.png": trajectories_figure(panels, first.seed),

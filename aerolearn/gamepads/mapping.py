@@ -32,6 +32,10 @@ class StickShape:
         check_positive("max_horizontal_mps", self.max_horizontal_mps)
         check_positive("max_vertical_mps", self.max_vertical_mps)
         check_positive("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s)
+        for key, hi in (("max_horizontal_mps", 20.0), ("max_vertical_mps", 10.0),
+                        ("max_yaw_rate_rad_s", 6.3)):
+            check_range(key, getattr(self, key), None, hi,
+                        "full stick; a multirotor autopilot allows no more (m/s, rad/s)")
         check_range("deadzone", self.deadzone, 0.0, 0.5)
         check_range("expo", self.expo, 0.0, 1.0)
 

@@ -60,6 +60,8 @@ class PolicyConfig:
         check_choice("init", self.init, ("normal",))
         check_positive("init_gain", self.init_gain)
         check_range("mc_samples", self.mc_samples, 2, 1_000_000)
+        check_range("init_gain", self.init_gain, None, 10.0, "weight std × sqrt(fan_in)")
+        check_range("seed", self.seed, 0, None, "seeds are non-negative")
 
     def architecture(self) -> dict[str, Any]:
         """The fields a checkpoint must match to be usable (JSON-friendly)."""

@@ -89,14 +89,19 @@ class TrainerConfig:
         check_range("finetune_epochs", self.finetune_epochs, 1, 100_000)
         check_range("intervention_epochs", self.intervention_epochs, 1, 100_000)
         check_range("batch_size", self.batch_size, 1, 1_000_000)
-        check_positive("lr", self.lr)
-        check_range("weight_decay", self.weight_decay, 0.0)
-        check_range("val_fraction", self.val_fraction, 0.0, 0.5)
-        check_range("tolerance", self.tolerance, 0.0)
-        check_positive("timeout_s", self.timeout_s)
-        check_positive("start_timeout_s", self.start_timeout_s)
+        check_range("lr", self.lr, 1e-7, 1.0, "Adam learning rate; the paper's is 1e-4")
+        check_range("weight_decay", self.weight_decay, 0.0, 1.0)
+        check_range("val_fraction", self.val_fraction, 0.01, 0.5,
+                    "the validation gate needs held-out samples")
+        check_range("tolerance", self.tolerance, 0.0, 1.0,
+                    "accepts val loss up to (1 + tolerance) × the last; 1 already allows "
+                    "doubling, more disables the gate")
+        check_range("timeout_s", self.timeout_s, 1.0, 3600.0, "s for one training")
+        check_range("start_timeout_s", self.start_timeout_s, 1.0, 600.0,
+                    "s to spawn and warm up the worker")
         check_range("worker_nice", self.worker_nice, 0, 19)
         check_cpus("worker_cpus", self.worker_cpus)
+        check_range("seed", self.seed, 0, None, "seeds are non-negative")
 
 
 @dataclass(frozen=True, slots=True)

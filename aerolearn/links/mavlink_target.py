@@ -64,7 +64,8 @@ def parse_udp_url(url: str, *, key: str = "url", allow_remote: bool = False) -> 
     if not 0 < port < 65536:
         raise ConfigError(key, f"port {port} outside 1..65535")
     if not allow_remote and host not in LOOPBACK_HOSTS:
-        raise ConfigError(key, f"host {host!r} is not loopback; set allow_remote = true to use it")
+        raise ConfigError(key, f"host {host!r} is not loopback; set allow_remote = true "
+                          "(aerolearn sitl: --allow-remote) to use it")
     return UdpUrl(mode, "127.0.0.1" if host == "localhost" else host, port)  # type: ignore[arg-type]
 
 

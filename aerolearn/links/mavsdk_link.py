@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice, check_positive, check_range
+from aerolearn.core.config import check_choice, check_positive, check_range, check_unit_limit
 from aerolearn.core.errors import ConfigError, LinkError
 from aerolearn.core.types import (
     HOLD,
@@ -95,6 +95,10 @@ class MavsdkLinkConfig:
                     "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s",
                     "link_lost_s"):
             check_positive(key, getattr(self, key))
+            check_unit_limit(key, getattr(self, key))
+        for key, hi in (("setpoint_timeout_s", 5.0), ("link_lost_s", 30.0),
+                        ("distance_sensor_timeout_s", 5.0), ("start_tolerance_m", 10.0)):
+            check_range(key, getattr(self, key), None, hi, "a landing session's scale")
         check_range("retries", self.retries, 0, 100)
         check_range("command_retries", self.command_retries, 0, 10)
         check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)

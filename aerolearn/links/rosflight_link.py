@@ -36,7 +36,7 @@ from typing import Any, Literal
 
 from aerolearn.control.reef import ReefConfig, ReefVelocityController
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice, check_positive, check_range
+from aerolearn.core.config import check_choice, check_positive, check_range, check_unit_limit
 from aerolearn.core.errors import LinkError
 from aerolearn.core.types import (
     HOLD,
@@ -105,6 +105,11 @@ class RosflightLinkConfig:
                     "land_timeout_s",
                     "disarm_timeout_s"):
             check_positive(key, getattr(self, key))
+            check_unit_limit(key, getattr(self, key))
+        for key, hi in (("state_timeout_s", 5.0), ("max_dt_s", 1.0), ("setpoint_timeout_s", 5.0),
+                        ("start_tolerance_m", 10.0), ("landed_altitude_m", 5.0),
+                        ("start_gain_per_s", 10.0)):
+            check_range(key, getattr(self, key), None, hi, "a landing session's scale")
         check_choice("altitude_source", self.altitude_source, ("range", "mocap"))
         check_choice("hold_action", self.hold_action, ("rc", "hover"))
 

@@ -41,7 +41,10 @@ class SimLinkConfig:
 
     def __post_init__(self) -> None:
         check_positive("step_timeout_s", self.step_timeout_s)
+        check_range("step_timeout_s", self.step_timeout_s, None, 3600.0, "s of wall time")
         check_positive("realtime_step_s", self.realtime_step_s)
+        check_range("realtime_step_s", self.realtime_step_s, None, 0.1,
+                    "s; coarser steps make the paced SITL jumpy")
         check_range("warmup_s", self.warmup_s, 0.0, 5.0)
 
 

@@ -4,6 +4,7 @@
         [--seed 0] [--start N,E,ALT[,YAW_DEG]] [--pad-speed 0.25] [--speed-factor 1]
     aerolearn sitl rosflight [--board 127.0.0.1:14525] [--companion 127.0.0.1:14520] \\
         [--mocap udpout:127.0.0.1:14530] [...same episode options]
+    aerolearn sitl demo   (the simulated pilot landing in a pygame window)
 
 The PX4-like vehicle serves MAVSDK on ``--mavlink`` and a ground station (MAVProxy, QGC)
 on ``--gcs`` (``--gcs none`` to disable). Runs until SIGINT/SIGTERM (or ``--duration``
@@ -21,6 +22,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from aerolearn.core.argparsing import Parser, float_in, int_in, one_line
 from aerolearn.core.errors import AerolearnError, ConfigError
 from aerolearn.core.types import StartPose
 
@@ -31,23 +33,28 @@ _OPTION_OF_KEY = {"mavlink_url": "--mavlink", "gcs_url": "--gcs", "board_bind": 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="aerolearn sitl", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("vehicle", nargs="?", choices=("px4", "rosflight"), default="px4")
+    p = Parser(prog="aerolearn sitl", description=__doc__)
+    p.add_argument("vehicle", nargs="?", choices=("px4", "rosflight"), default="px4",
+                   help="px4: a PX4-like MAVLink vehicle; rosflight: a ROSflight board")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14540", help="companion/MAVSDK URL")
     p.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="ground-station URL or none")
     p.add_argument("--board", default="127.0.0.1:14525", help="ROSflight board bind HOST:PORT")
     p.add_argument("--companion", default="127.0.0.1:14520", help="ROSflight companion HOST:PORT")
     p.add_argument("--mocap", default="udpout:127.0.0.1:14530", help="mocap feed URL or none")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_in(0), default=0, help="episode seed, >= 0")
     p.add_argument("--start", default="0,-2,1.5,0", help="N,E,ALT[,YAW_DEG] in metres/degrees")
     p.add_argument("--start-mode", choices=("air", "ground"), default="air",
                    help="px4: hovering at the start, or disarmed on the floor below it")
-    p.add_argument("--pad-speed", type=float, default=0.0, help="0 = static pad, else towed")
-    p.add_argument("--pad-heading-deg", type=float, default=0.0)
-    p.add_argument("--speed-factor", type=float, default=1.0, help="vehicle time / wall time")
-    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback addresses")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many wall s")
+    p.add_argument("--pad-speed", type=float_in(0.0, 20.0), default=0.0,
+                   help="pad speed in m/s: 0 = static pad, else towed")
+    p.add_argument("--pad-heading-deg", type=float_in(-360.0, 360.0), default=0.0,
+                   help="direction the towed pad moves (NED yaw, degrees)")
+    p.add_argument("--speed-factor", type=float_in(0.01, 100.0), default=1.0,
+                   help="vehicle time / wall time")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow non-loopback addresses (default: loopback only)")
+    p.add_argument("--duration", type=float_in(0.0, 1e6), default=0.0,
+                   help="stop after this many wall seconds (0 = run until SIGINT/SIGTERM)")
     return p
 
 
@@ -116,15 +123,18 @@ async def serve(vehicle: Any, duration_s: float = 0.0) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # --help (0) or a one-line parse error (2)
+        return int(exc.code or 0)
     try:
         vehicle = build(args)
     except ConfigError as exc:
         option = _OPTION_OF_KEY.get(exc.key.split(".")[0], exc.key)
-        print(f"aerolearn sitl: [{option}] {exc.detail}", file=sys.stderr)
+        print(f"aerolearn sitl: [{option}] {one_line(exc.detail)}", file=sys.stderr)
         return EXIT_USAGE
     except AerolearnError as exc:
-        print(f"aerolearn sitl: {exc}", file=sys.stderr)
+        print(f"aerolearn sitl: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     where = (f"board {args.board} -> {args.companion}" if args.vehicle == "rosflight"
              else f"mavlink {args.mavlink}, gcs {args.gcs}")
@@ -132,8 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"speed factor {args.speed_factor}", flush=True)
     try:
         asyncio.run(serve(vehicle, args.duration))
-    except AerolearnError as exc:
-        print(f"aerolearn sitl: {exc}", file=sys.stderr)
+    except (AerolearnError, OSError) as exc:  # OSError: an address in use or unreachable
+        print(f"aerolearn sitl: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     for e in vehicle.events:
         print(f"  t={e.t_s:8.2f} s  {e.kind:10s} {e.detail}")

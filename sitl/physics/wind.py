@@ -35,7 +35,9 @@ class WindConfig:
         check_range("gust_std_mps", self.gust_std_mps, 0.0, 10.0)
         check_range("gust_std_vertical_mps", self.gust_std_vertical_mps, 0.0, 10.0)
         check_positive("gust_tau_s", self.gust_tau_s)
+        check_range("gust_tau_s", self.gust_tau_s, None, 600.0, "s, a gust correlation time")
         check_positive("update_hz", self.update_hz)
+        check_range("direction_rad", self.direction_rad, -6.3, 6.3, "rad, one turn either way")
 
 
 def mean_wind_ned(cfg: WindConfig, rng: np.random.Generator) -> tuple[float, float, float]:

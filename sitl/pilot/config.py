@@ -25,6 +25,15 @@ _POSITIVE = frozenset((
     "too_far_m"))
 
 
+_UNIT_MOST = (("_rad_s", 6.3), ("_1_s", 50.0), ("_mps", 10.0), ("_rad", 3.2),
+              ("_m", 50.0), ("_s", 60.0), ("_leds", 16.0))
+"""Upper bounds by unit suffix (rad/s, gains 1/s, m/s, rad, m, s, LED counts)."""
+
+
+def _most(name: str) -> float | None:
+    return next((hi for suffix, hi in _UNIT_MOST if name.endswith(suffix)), None)
+
+
 @dataclass(frozen=True, slots=True)
 class PilotConfig:
     """Every knob of the simulated pilot (perception, hands, strategy, supervision)."""
@@ -91,7 +100,7 @@ class PilotConfig:
                 raise ConfigError(f.name, f"got {v!r}; must be finite", value=v)
             if f.name in _POSITIVE:
                 check_positive(f.name, v)
-            check_range(f.name, v, 0.0)
+            check_range(f.name, v, 0.0, _most(f.name), "a human pilot's scale for this unit")
         check_range("stick_noise", self.stick_noise, 0.0, 0.5)
         check_range("position_bias_ne_m", math.hypot(*self.position_bias_ne_m), 0.0, 1.0)
         check_range("pad_velocity_feedforward", self.pad_velocity_feedforward, 0.0, 1.5)

@@ -34,6 +34,8 @@ class PadConfig:
         check_choice("motion", self.motion, ("static", "line", "waypoints"))
         check_range("speed_mps", self.speed_mps, 0.0, 20.0)
         check_positive("size_m", self.size_m)
+        check_range("size_m", self.size_m, None, 20.0, "m, a landing pad's side")
+        check_range("heading_rad", self.heading_rad, -6.3, 6.3, "rad, one turn either way")
         check_range("base_square_m", self.base_square_m, 0.0, self.size_m)
         check_range("height_m", self.height_m, 0.0, 2.0)
         if self.motion == "waypoints" and not self.waypoints_ne_m:

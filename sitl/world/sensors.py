@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerolearn.core.config import check_positive, check_range
+from aerolearn.core.config import check_range
 from aerolearn.core.types import TargetState
 
 
@@ -40,7 +40,8 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         for name in ("mocap_hz", "altitude_hz", "target_hz"):
-            check_positive(name, getattr(self, name))
+            check_range(name, getattr(self, name), 1.0, 1000.0,
+                        "Hz; motion capture, rangefinders and cameras run at most ~1 kHz")
         for name in ("mocap_pos_noise_m", "mocap_vel_noise_mps", "mocap_yaw_noise_rad",
                      "altitude_noise_m", "imu_accel_noise_mps2", "imu_gyro_noise_rad_s",
                      "imu_accel_bias_mps2", "imu_gyro_bias_rad_s", "target_noise_m",

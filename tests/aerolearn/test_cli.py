@@ -47,7 +47,7 @@ def test_bad_config_exits_nonzero_without_traceback(tmp_path: Path) -> None:
         timeout=120,
     )
     assert proc.returncode == 2
-    assert "[trainer.lr]" in proc.stderr and "> 0" in proc.stderr
+    assert "[trainer.lr]" in proc.stderr and "allowed: [1e-07, 1.0]" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
 
 
