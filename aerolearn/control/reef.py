@@ -90,7 +90,9 @@ class MracAxisModel:
             check_positive(f"zeros_rad_s[{i}]", z)
         check_range("gamma", self.gamma, 0.0, 100.0, "an adaptation gain")
         check_positive("theta_limit", self.theta_limit)
+        check_range("theta_limit", self.theta_limit, None, 1000.0, "a parameter projection bound")
         check_positive("out_limit", self.out_limit)
+        check_range("out_limit", self.out_limit, None, 10.0, "the adaptive term's clamp")
 
 
 @dataclass(frozen=True, slots=True)

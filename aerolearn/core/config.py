@@ -183,10 +183,14 @@ def check_range(key: str, value: float, lo: float | None = None, hi: float | Non
     """Raise ConfigError unless lo <= value <= hi (either bound may be None); ``why`` says
     where the bounds come from (units, the physical or operational reason)."""
     if value != value or (lo is not None and value < lo) or (hi is not None and value > hi):
-        lo_s = "-inf" if lo is None else repr(lo)
-        hi_s = "inf" if hi is None else repr(hi)
+        if lo is None:
+            allowed = f"<= {hi!r}"
+        elif hi is None:
+            allowed = f">= {lo!r}"
+        else:
+            allowed = f"[{lo!r}, {hi!r}]"
         note = f" ({why})" if why else ""
-        raise ConfigError(key, f"got {value!r}; allowed: [{lo_s}, {hi_s}]{note}", value=value)
+        raise ConfigError(key, f"got {value!r}; allowed: {allowed}{note}", value=value)
 
 
 def check_file(key: str, path: Path) -> None:

@@ -74,7 +74,8 @@ class EnvelopeConfig:
             if not math.isfinite(getattr(self, key)):
                 raise ConfigError(key, f"got {getattr(self, key)!r}; must be finite")
         for key, (hi, why) in ENVELOPE_LIMITS.items():
-            check_range(key, getattr(self, key), None, hi, why)
+            check_range(key, getattr(self, key), -hi if key.startswith("home_") else None, hi,
+                        why)
         check_range("slow_descent_alt_m", self.slow_descent_alt_m, None, self.ceiling_m,
                     "m, below the ceiling")
 

@@ -92,7 +92,7 @@ class RunConfig:
                     "s; take-off and flying to the start take well under 10 min")
         check_positive("max_episode_wall_s", self.max_episode_wall_s)
         check_range("max_episode_wall_s", self.max_episode_wall_s, None, 3600.0,
-                    "s; one landing episode, longer than a battery lasts at 1 h")
+                    "s; one landing episode: an hour outlasts any battery")
         check_range("torch_threads", self.torch_threads, 1, 64)
         check_range("pad_size_m", self.pad_size_m, 0.1, 20.0, "m, the pad's side")
         check_range("base_square_m", self.base_square_m, 0.01, self.pad_size_m,
@@ -208,9 +208,12 @@ def settings_from_mapping(data: dict[str, Any], source: str = "") -> AppConfig:
         if name in data:
             cls = _section_class(hints[name])
             kwargs[name] = from_mapping(cls, data[name], prefix=name, source=source)
-    link_table = dict(data.get("link", {"type": "sim"}))
+    raw_link = data.get("link", {"type": "sim"})
+    if not isinstance(raw_link, dict):
+        raise ConfigError("link", f"must be a table, got {raw_link!r}", source=source)
+    link_table = dict(raw_link)
     link_type = link_table.pop("type", "sim")
-    if link_type not in LINKS:
+    if not isinstance(link_type, str) or link_type not in LINKS:
         raise ConfigError(
             "link.type",
             f"got {link_type!r}; allowed: {', '.join(map(repr, LINKS))}",

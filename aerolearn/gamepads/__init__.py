@@ -15,9 +15,16 @@ maximum rates are applied by :func:`aerolearn.gamepads.mapping.sticks_to_command
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
-from aerolearn.core.config import check_choice, check_range, load_backend
+from aerolearn.core.config import (
+    check_choice,
+    check_file,
+    check_range,
+    load_backend,
+    resolve_config_path,
+)
 from aerolearn.core.types import GamepadState
 from aerolearn.gamepads.mapping import StickShape
 
@@ -45,6 +52,9 @@ class Gamepad(Protocol):
         ...
 
 
+_ROOT = Path(__file__).resolve().parents[2]
+
+
 @dataclass(frozen=True, slots=True)
 class GamepadConfig:
     """Which gamepad backend, which device, and how its raw axes map onto sticks.
@@ -65,6 +75,8 @@ class GamepadConfig:
     def __post_init__(self) -> None:
         check_choice("type", self.type, GAMEPADS)
         check_range("device_index", self.device_index, 0, 64)
+        if self.type == "pygame":
+            check_file("mapping_file", resolve_config_path(self.mapping_file, _ROOT))
 
 
 

@@ -104,6 +104,11 @@ CASES: dict[str, tuple[Setup, list[str], tuple[str, ...]]] = {
     "table missing its required key": (
         _toml('[link]\ntype = "rosflight"\n[link.reef.u]\nki = 0.1\n'), RUN,
         ("[link.reef.u.kp]", "missing")),
+    "link not a table": (_toml('link = "x"\n'), RUN, ("[link]", "must be a table")),
+    "link type a list": (_toml("[link]\ntype = [1, 2]\n"), RUN, ("[link.type]", "allowed")),
+    "gamepad mapping_file a directory": (
+        _toml('[link]\ntype = "mavsdk"\n[gamepad]\ntype = "pygame"\nmapping_file = "{tmp}"\n'),
+        RUN, ("[gamepad.mapping_file]", "not a regular file")),
     "remote url in config": (_toml('[link]\ntype = "mavsdk"\nurl = "udpin://10.1.2.3:14540"\n'),
                              RUN, ("[link.url]", "allow_remote")),
     # command-line options (issue 12 item 7)
