@@ -254,7 +254,16 @@ def test_an_unencodable_sample_is_dropped_from_the_journal_only(tmp_path: Path) 
     assert [s.frame_index for s in recover_journal(journal_path(tmp_path, 7))] == [0, 2]
 
 
-SLOW_WALL = JournalConfig(fsync_interval_s=100.0, batch_interval_s=50.0, close_timeout_s=5.0)
+def _slow_wall() -> JournalConfig:
+    """Wall-clock bounds of 100 s / 50 s, which a config file may not set (the loss promise
+    caps fsync at 1 s): built past the check, to show the tick-count bounds act alone."""
+    cfg = JournalConfig(close_timeout_s=5.0)
+    object.__setattr__(cfg, "fsync_interval_s", 100.0)
+    object.__setattr__(cfg, "batch_interval_s", 50.0)
+    return cfg
+
+
+SLOW_WALL = _slow_wall()
 
 
 def _wait_written(w: JournalWriter, n: int, timeout_s: float = 20.0) -> int:
