@@ -5,7 +5,8 @@
 what the registered probes report to the JSON file ``AEROLEARN_FAULT_REPORT`` (if set), and
 SIGKILL the process. Points: ``parquet-write`` (an episode's Parquet temp file written, not
 yet renamed), ``meta-write`` (``episodes.jsonl`` replaced, ``.info.json.tmp`` written, not
-yet renamed).
+yet renamed), ``checkpoint-write`` (a policy version's temp directory complete, not yet
+renamed: the end of a training).
 Unset, as always outside tests, a point costs one environment lookup per episode.
 """
 

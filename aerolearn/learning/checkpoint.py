@@ -36,6 +36,7 @@ from safetensors.numpy import save as st_save
 
 from aerolearn.core.errors import CheckpointError
 from aerolearn.core.types import EpisodeKind, Sample
+from aerolearn.data.faults import fault_point
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import Model, Normaliser, PolicyConfig, PolicyWeights
 
@@ -163,6 +164,7 @@ def save_checkpoint(ckpt: Checkpoint, path: str | Path) -> None:
         meta = _metadata(ckpt, hashlib.sha256(blob).hexdigest())
         _write_synced(tmp / META_FILE, json.dumps(meta, indent=2, allow_nan=False).encode())
         _fsync_dir(tmp)
+        fault_point("checkpoint-write")  # tests kill the process here (aerolearn.data.faults)
         if os.path.lexists(target):
             raise FileExistsError(errno.EEXIST, f"checkpoint {target} already exists")
         os.replace(tmp, target)
