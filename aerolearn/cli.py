@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from aerolearn.core.errors import AerolearnError
+from aerolearn.ops import cli_ops
+from aerolearn.ops.logsetup import add_log_flags, configure_logging, level_from_args
 
 EXIT_USAGE = 2
 
@@ -28,6 +29,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--data-dir", default=None, help="override [run] data_dir")
     run.add_argument("--seed", type=int, default=None, help="override [run] seed")
     run.add_argument("--fresh", action="store_true", help="start from an empty data dir")
+    add_log_flags(run)
 
     tr = sub.add_parser("train", help="train a policy offline from a dataset folder")
     tr.add_argument("dataset", help="a dataset folder (…/dataset) written by the daemon")
@@ -44,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     ds_sub = ds.add_subparsers(dest="ds_cmd", required=True)
     info = ds_sub.add_parser("info", help="episodes, samples, outcomes")
     info.add_argument("dataset")
+    cli_ops.register_dataset_tools(ds_sub)
+    cli_ops.register_service(sub)
 
     sitl = sub.add_parser(
         "sitl", help="the SITL: 'demo', or a vehicle endpoint: --mavlink URL --gcs URL | rosflight",
@@ -71,11 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return int(endpoint_main(argv[1:]) or 0)
     args = _parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
     try:
+        configure_logging(level_from_args(args), getattr(args, "log_file", None))
         return _dispatch(args)
     except AerolearnError as exc:
         print(f"aerolearn: {exc}", file=sys.stderr)
@@ -86,6 +87,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    if cli_ops.handles(args):
+        return cli_ops.dispatch(args)
     if args.cmd == "run":
         from aerolearn.commands import cmd_run
 

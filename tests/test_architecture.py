@@ -49,6 +49,8 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.daemon.app": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
     "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),
     "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_BASE),
+    # operating the daemon (service unit, logging, the dataset tools' CLI): above the data
+    "aerolearn.ops": ("=aerolearn", CORE, "aerolearn.data"),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),
     "aerolearn.commands": ("aerolearn",),
     "sitl": (),  # the package face registers the Gymnasium env by name only

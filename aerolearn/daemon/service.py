@@ -58,6 +58,7 @@ from aerolearn.daemon.episode import (
     make_sample,
     state_of,
 )
+from aerolearn.daemon.sdnotify import Notifier
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
 from aerolearn.data.recorder import Recorder
@@ -118,6 +119,7 @@ class Daemon:
         self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
+        self.notifier = Notifier.from_env()  # systemd READY/WATCHDOG (no-op off systemd)
 
     # -- lifecycle ------------------------------------------------------------------------
     async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
@@ -143,6 +145,7 @@ class Daemon:
                     tg.create_task(self._failsafe_loop(), name="failsafe"),
                 ]
                 main = tg.create_task(self._session_until_stop(session), name="session")
+                self.notifier.ready(f"link {self.cfg.link_type} up")
                 try:
                     result = await main
                 finally:
@@ -206,6 +209,8 @@ class Daemon:
 
     async def _cleanup(self) -> None:
         self._active.clear()
+        self.notifier.stopping()
+        self.notifier.close()
         with contextlib.suppress(Exception):
             self.link.send(HOLD)
         for step in (self.link.hold, self.link.close):
@@ -311,8 +316,11 @@ class Daemon:
     async def _tick_loop(self) -> None:
         self._next_tick_s = self.clock.now()
         while True:
+            self.notifier.ping()  # systemd's watchdog: fed only while this loop turns
             if not self._active.is_set():
-                await self._active.wait()
+                with contextlib.suppress(TimeoutError):  # idle: still wake to feed it
+                    async with asyncio.timeout(self.notifier.ping_gap_s):
+                        await self._active.wait()
                 continue
             await self.clock.sleep_until(self._next_tick_s)
             if not self._active.is_set() or self._episode is None or self._episode_done.is_set():

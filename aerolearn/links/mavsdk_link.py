@@ -149,6 +149,9 @@ class MavsdkLink:
         """Connect (``retries`` extra attempts), then wait for a healthy autopilot."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
 
+        from aerolearn.links.mavsdk_log import route_mavsdk_log
+
+        route_mavsdk_log()  # MAVSDK's own log through Python logging (logger "mavsdk")
         last = ""
         for attempt in range(self.cfg.retries + 1):
             if attempt:

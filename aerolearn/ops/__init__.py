@@ -1,0 +1,1 @@
+"""Operating the daemon: service unit, logging setup, the operator CLI commands."""
