@@ -1,7 +1,8 @@
 """Terminal cue sink: one live status line (uncertainty bar, LED glyphs, buzzer mark).
 
-On a TTY the line is rewritten in place with ``\\r`` at most ``terminal_rate_hz`` times a
-second; on anything else (a log file, a pipe) a plain line is printed every
+On a TTY it is the ``cues`` slot of the console's live line (:mod:`aerolearn.core.console`,
+the terminal's one writer: log lines go above it), redrawn at most ``terminal_rate_hz``
+times a second; on anything else (a log file, a pipe) a plain line is printed every
 ``terminal_line_period_s`` and whenever the shown level changes (but never faster than the
 TTY rate), so logs stay readable. ASCII only, so any console encoding works.
 
@@ -17,6 +18,7 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
+from aerolearn.core.console import console_for
 from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
 
@@ -57,7 +59,6 @@ class TerminalCueSink:
         self._last_write_s = -math.inf
         self._last_level: tuple[int, bool, bool] | None = None
         self._full_scale = 0.0
-        self._width = 0
         self._n_leds = 3
         self._closed = False
 
@@ -70,12 +71,10 @@ class TerminalCueSink:
         return level != self._last_level or since >= self._cfg.terminal_line_period_s
 
     def _emit(self, text: str) -> None:
-        if self._tty:
-            pad = " " * max(0, self._width - len(text))
-            self._stream.write("\r" + text + pad)
-            self._width = len(text)
-        else:
-            self._stream.write(text + "\n")
+        if self._tty:  # the live line belongs to the console: one writer, logs above it
+            console_for(self._stream).set_live("cues", text)
+            return
+        self._stream.write(text + "\n")
         self._stream.flush()
 
     def show(self, cue: CueState) -> None:
@@ -99,9 +98,11 @@ class TerminalCueSink:
         self._closed = True
         try:
             off = CueState(n_leds=self._n_leds)
-            self._emit(render_line(off, self._cfg.terminal_bar_width, 0.0) + " (cues off)")
+            text = render_line(off, self._cfg.terminal_bar_width, 0.0) + " (cues off)"
             if self._tty:
-                self._stream.write("\n")
-                self._stream.flush()
+                console_for(self._stream).clear_live("cues")
+                console_for(self._stream).line(text)
+            else:
+                self._emit(text)
         except (OSError, ValueError):  # stream already closed: nothing left to switch off
             pass

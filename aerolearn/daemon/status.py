@@ -11,6 +11,7 @@ import sys
 import time
 from typing import TextIO
 
+from aerolearn.core.console import console_for
 from aerolearn.core.types import CueState, Sample, Source
 from aerolearn.cues.terminal_cues import render_line
 
@@ -23,8 +24,8 @@ class LiveStatus:
 
     def __init__(self, stream: TextIO | None = None, rate_hz: float = 10.0) -> None:
         self.stream = stream if stream is not None else sys.stderr
-        isatty = getattr(self.stream, "isatty", None)
-        self.tty = bool(isatty()) if callable(isatty) else False
+        self.console = console_for(self.stream)  # the terminal's one writer
+        self.tty = self.console.tty
         self._gap_s = 1.0 / rate_hz
         self._last = -1.0
         self._scale = 0.0
@@ -42,11 +43,8 @@ class LiveStatus:
         who = _SOURCE.get(Source(sample.source), "?")
         line = (f"ep {sample.episode_index:3d} {phase:>9s} t={sample.t_s:7.1f}s {who} "
                 f"{render_line(cue, 16, self._scale)}")
-        self.stream.write("\r\x1b[K" + line)
-        self.stream.flush()
+        self.console.set_live("status", line)
 
     def clear(self) -> None:
         """Erase the live line before a normal line is printed."""
-        if self.tty:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
+        self.console.clear_live("status")
