@@ -13,13 +13,14 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from aerolearn.cli import main
-from aerolearn.core.types import EpisodeKind, Sample, Source
+from aerolearn.core.types import EpisodeKind, GamepadState, Sample, Source, StartPose
 from aerolearn.data.buffer import SampleColumns
 from aerolearn.data.dataset import DatasetWriter, EpisodeMeta, build_record, load_dataset
 
@@ -110,18 +111,21 @@ def _lerobot_python() -> str | None:
     return sys.executable if importlib.util.find_spec("lerobot") is not None else None
 
 
-def test_lerobot_loader_opens_it(exported: tuple[Path, Path], tmp_path: Path) -> None:
+def _load_with_lerobot(out: Path, tmp_path: Path) -> dict[str, object] | None:
+    """What LeRobot's own loader reads from ``out``; None where lerobot is not at hand."""
     python = _lerobot_python()
     if python is None:
-        pytest.skip("lerobot not importable (set AEROLEARN_LEROBOT_PYTHON to a venv with it)")
-    src, out = exported
+        return None
     env = {**os.environ, "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1",
            "HF_DATASETS_CACHE": str(tmp_path / "hf_datasets")}
     env.pop("PYTHONPATH", None)  # lerobot's own venv, not this project's
     res = subprocess.run([python, "-c", LOADER, str(out)], capture_output=True, text=True,
                          env=env, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
-    got = json.loads(res.stdout.strip().splitlines()[-1])
+    return dict(json.loads(res.stdout.strip().splitlines()[-1]))
+
+
+def _check_against_source(got: dict[str, Any], src: Path) -> None:
     source = load_dataset(src)
     assert got["num_episodes"] == len(source) and got["fps"] == 50
     assert got["num_frames"] == sum(len(c) for c in source)
@@ -133,6 +137,56 @@ def test_lerobot_loader_opens_it(exported: tuple[Path, Path], tmp_path: Path) ->
                            for c in source])
     assert np.array(got["is_intervention"]).astype(bool).tolist() == want.tolist()
     assert got["task"] == "land on the pad"
+
+
+NO_LEROBOT = "lerobot not importable (set AEROLEARN_LEROBOT_PYTHON to a venv with it)"
+
+
+def test_lerobot_loader_opens_it(exported: tuple[Path, Path], tmp_path: Path) -> None:
+    src, out = exported
+    got = _load_with_lerobot(out, tmp_path)
+    if got is None:
+        pytest.skip(NO_LEROBOT)
+    _check_against_source(got, src)
+
+
+async def test_export_of_a_daemon_recorded_session(tmp_path: Path) -> None:
+    """Two autonomous episodes flown by the real daemon on the lockstep SITL; the operator
+    takes over (trigger) from t = 1 s to 2 s of the first. The export flags exactly those
+    human ticks; where lerobot is at hand its loader reads the same."""
+    from dataclasses import replace
+
+    from aerolearn.daemon.app import open_daemon
+    from aerolearn.daemon.service import EpisodeSpec
+    from aerolearn.daemon.settings import load_settings
+    from aerolearn.gamepads.scripted import ScriptedGamepad
+    from sitl.world.pad import PadConfig
+
+    cfg = load_settings("configs/sitl.toml")
+    cfg = replace(cfg, link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=2.5)),
+                  run=replace(cfg.run, data_dir=str(tmp_path)))
+    pad = ScriptedGamepad(script=[(0.0, GamepadState(t_s=0.0)),
+                                  (1.0, GamepadState(t_s=0.0, forward=0.4, trigger=True)),
+                                  (2.0, GamepadState(t_s=0.0))])
+    start = StartPose(north_m=2.0, east_m=1.0, altitude_m=1.5, yaw_rad=0.3)
+
+    async def session(d: Any) -> None:
+        for seed in (1, 2):
+            await d.fly_episode(EpisodeSpec(EpisodeKind.AUTONOMOUS, start, seed=seed,
+                                            phase="t", pad=PadConfig(), controller="pid"))
+
+    async with open_daemon(cfg, gamepad=pad) as d:
+        await d.run(session)
+    src, out = tmp_path / "dataset", tmp_path / "lerobot"
+    assert main(["dataset", "export", "--lerobot", str(out), str(src)]) == 0
+    source = load_dataset(src)
+    human = [int((c.source == Source.HUMAN).sum()) for c in source]
+    assert len(source) == 2 and human[0] >= 40 and human[1] == 0
+    data = pq.read_table(out / "data/chunk-000/file-000.parquet").to_pydict()
+    assert sum(data["complementary_info.is_intervention"]) == human[0]
+    got = _load_with_lerobot(out, tmp_path)
+    if got is not None:
+        _check_against_source(got, src)
 
 
 @pytest.mark.parametrize(("case", "needle"), [
