@@ -109,6 +109,13 @@ class Notifier:
         self._last_ping = now
         self.send("WATCHDOG=1")
 
+    def until_next_ping_s(self) -> float | None:
+        """Wall seconds until the next ping is due (None off systemd): how long an idle
+        loop may sleep and still feed the watchdog on time."""
+        if self.address is None:
+            return None
+        return max(0.0, self._last_ping + self.ping_gap_s - self._monotonic())
+
     def stopping(self) -> None:
         self.send("STOPPING=1")
 

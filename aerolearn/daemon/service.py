@@ -319,7 +319,7 @@ class Daemon:
             self.notifier.ping()  # systemd's watchdog: fed only while this loop turns
             if not self._active.is_set():
                 with contextlib.suppress(TimeoutError):  # idle: still wake to feed it
-                    async with asyncio.timeout(self.notifier.ping_gap_s):
+                    async with asyncio.timeout(self.notifier.until_next_ping_s()):
                         await self._active.wait()
                 continue
             await self.clock.sleep_until(self._next_tick_s)

@@ -30,7 +30,7 @@ from aerolearn.daemon.settings import AppConfig, load_settings
 from sitl.world.pad import PadConfig
 
 START = StartPose(north_m=2.0, east_m=1.0, altitude_m=1.5, yaw_rad=0.3)
-WATCHDOG_S = 2.0  # generous: the healthy run pings every 1 s of wall time
+WATCHDOG_S = 4.0  # generous: the healthy run pings every 2 s of wall time
 
 
 @dataclass
@@ -91,7 +91,7 @@ async def _session(d: Daemon, idle_s: float) -> None:
 async def test_ready_then_watchdog_pings_and_no_fire(tmp_path: Path, manager: Manager) -> None:
     async with open_daemon(_cfg(tmp_path)) as d:
         assert d.notifier.interval_s == WATCHDOG_S
-        await d.run(lambda dd: _session(dd, idle_s=2.5))
+        await d.run(lambda dd: _session(dd, idle_s=4.5))
     time.sleep(0.2)  # let the receiver drain the last datagrams
     ready, pings = manager.times("READY=1"), manager.times("WATCHDOG=1")
     stopping = manager.times("STOPPING=1")
@@ -99,6 +99,8 @@ async def test_ready_then_watchdog_pings_and_no_fire(tmp_path: Path, manager: Ma
     assert manager.messages[0][1].startswith("READY=1")  # READY before any ping
     assert len(pings) >= 3
     assert manager.messages[-1][1] == "STOPPING=1"  # systemd disarms the watchdog here
+    gaps = [b - a for a, b in zip([ready[0], *pings], [*pings, stopping[0]], strict=True)]
+    print(f"pings {len(pings)}, gaps {[round(g, 2) for g in gaps]} s of {WATCHDOG_S} s")
     assert watchdog_fire_time(ready[0], pings, stopping[0], WATCHDOG_S) is None
 
 
@@ -108,7 +110,7 @@ async def test_stalled_tick_loop_starves_the_watchdog(tmp_path: Path, manager: M
     def block_once(d: Daemon, sample: object) -> None:  # a hung tick: blocks the loop
         if d.counters.ticks == 20 and not stall:
             stall.append(time.monotonic())
-            time.sleep(WATCHDOG_S * 2)
+            time.sleep(WATCHDOG_S + 3.0)
             stall.append(time.monotonic())
 
     async with open_daemon(_cfg(tmp_path)) as d:
@@ -120,6 +122,8 @@ async def test_stalled_tick_loop_starves_the_watchdog(tmp_path: Path, manager: M
     assert not [p for p in pings if stall[0] < p < stall[1]]  # nothing while it hung
     stopping = manager.times("STOPPING=1")
     fired = watchdog_fire_time(ready[0], pings, stopping[0], WATCHDOG_S)
+    if fired is not None:
+        print(f"stall {stall[1] - stall[0]:.2f} s; fired {fired - stall[0]:.2f} s into it")
     assert fired is not None and stall[0] < fired < stall[1]
 
 
@@ -140,6 +144,7 @@ def test_environment_parsing(monkeypatch: pytest.MonkeyPatch) -> None:
     assert watchdog_interval_s({"WATCHDOG_USEC": "x"}) is None
     off = Notifier.from_env({})
     assert not off.enabled and not off.send("READY=1")
+    assert off.until_next_ping_s() is None  # off systemd an idle loop just waits
 
 
 def test_ping_rate_limit_and_vanished_manager(tmp_path: Path) -> None:
@@ -156,6 +161,8 @@ def test_ping_rate_limit_and_vanished_manager(tmp_path: Path) -> None:
             now[0] = t
             n.ping()
         assert [rx.recv(64) for _ in range(3)] == [b"WATCHDOG=1"] * 3  # at 0, 0.5, 1.0
+        now[0] = 1.3
+        assert n.until_next_ping_s() == pytest.approx(0.2)  # an idle loop sleeps this long
         assert n.sent == 3
         rx.close()
         Path(path).unlink()
