@@ -16,6 +16,8 @@ from pathlib import Path
 
 from aerolearn.core.argparsing import EXIT_USAGE, Parser, int_in, print_error
 from aerolearn.core.errors import AerolearnError
+from aerolearn.ops import cli_ops
+from aerolearn.ops.logsetup import add_log_flags, configure_logging, level_from_args
 
 log = logging.getLogger("aerolearn")
 REPO = Path(__file__).resolve().parents[1]
@@ -37,6 +39,7 @@ def _parser() -> Parser:
                      help="session seed, >= 0 (default: [run] seed)")
     run.add_argument("--fresh", action="store_true",
                      help="delete the data dir first (default: continue it)")
+    add_log_flags(run)
 
     tr = sub.add_parser("train", help="train a policy offline from a dataset folder")
     tr.add_argument("dataset", help="a dataset folder (…/dataset) written by the daemon")
@@ -55,6 +58,8 @@ def _parser() -> Parser:
                                parser_class=Parser)
     info = ds_sub.add_parser("info", help="episodes, samples, outcomes")
     info.add_argument("dataset", help="a dataset folder (…/dataset)")
+    cli_ops.register_dataset_tools(ds_sub)
+    cli_ops.register_service(sub)
 
     sitl = sub.add_parser(
         "sitl", help="the SITL: 'demo', or a vehicle endpoint (aerolearn sitl --help)",
@@ -99,11 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (0) or a one-line parse error (2)
         return int(exc.code or 0)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
     try:
+        configure_logging(level_from_args(args), getattr(args, "log_file", None))
         return _dispatch(args)
     except AerolearnError as exc:
         return print_error("aerolearn", exc)
@@ -132,6 +134,8 @@ def _preflight(args: argparse.Namespace) -> None:
 
 def _dispatch(args: argparse.Namespace) -> int:
     _preflight(args)
+    if cli_ops.handles(args):
+        return cli_ops.dispatch(args)
     if getattr(args, "config", None) is not None:  # the file itself: errors name --config
         from aerolearn.daemon.settings import load_settings
 

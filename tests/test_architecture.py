@@ -51,6 +51,8 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT,
                                   "sitl.world.starts"),
     "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_SIM),
+    # operating the daemon (service unit, logging, the dataset tools' CLI): above the data
+    "aerolearn.ops": ("=aerolearn", CORE, "aerolearn.data"),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),
     "aerolearn.commands": ("aerolearn",),
     "sitl": (),  # the package face registers the Gymnasium env by name only
