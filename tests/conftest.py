@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib.util
 import math
 import os
 import random
 import socket
-from collections.abc import AsyncIterator, Callable
+import sys
+from collections.abc import AsyncIterator, Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -28,6 +31,42 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("GPIOZERO_PIN_FACTORY", "mock")
+
+
+def _load_px4_sih() -> Any:
+    """tests/px4_sih.py as module ``px4_sih`` (tests run with --import-mode=importlib, so
+    tests/ is not on sys.path); test modules may then ``import px4_sih`` too."""
+    spec = importlib.util.spec_from_file_location("px4_sih", Path(__file__).with_name("px4_sih.py"))
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["px4_sih"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+px4_sih_mod = _load_px4_sih()
+
+
+@pytest.fixture
+def px4_sih() -> Iterator[Callable[..., Any]]:
+    """Factory: ``px4_sih(COM_OBL_RC_ACT=4, ...)`` starts a real PX4 SIH (``run-sih --wait``
+    on a free instance 1-9 with free offboard/GCS/truth ports, never 14540/14550) and
+    returns its :class:`px4_sih.Sih`; every one started is stopped with ``stop-sih`` after
+    the test. Skips, with one line, where ../shared/px4-sitl ($AEROLEARN_PX4_SITL) is absent."""
+    if px4_sih_mod.sitl_dir() is None:
+        pytest.skip(px4_sih_mod.skip_reason())
+    started: list[Any] = []
+
+    def start(**params: float) -> Any:
+        sih = px4_sih_mod.start_sih(params)
+        started.append(sih)
+        return sih
+
+    try:
+        yield start
+    finally:
+        for sih in started:
+            px4_sih_mod.stop_sih(sih)
 
 
 def _free_udp_port() -> int:

@@ -208,7 +208,10 @@ class Daemon:
         self._active.clear()
         with contextlib.suppress(Exception):
             self.link.send(HOLD)
-        for step in (self.link.hold, self.link.close):
+        # A link that knows how to leave the vehicle at exit (MAVSDK: land or hold, as
+        # configured) does so; any other link holds.
+        leave = getattr(self.link, "on_shutdown", None) or self.link.hold
+        for step in (leave, self.link.close):
             try:
                 async with asyncio.timeout(3.0):
                     await step()
@@ -262,11 +265,20 @@ class Daemon:
         async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
             stats.outcome = await self.link.end_episode()
         if stats.outcome is None:  # a real flight stack cannot tell: estimate it ourselves
-            stats.outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
+            stats.outcome = estimate_outcome(self._touchdown_snapshot(), self._episode_t0_s,
                                              self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
         self.recorder.end_episode(stats.outcome)
         self._episode = None
         return stats
+
+    def _touchdown_snapshot(self) -> Snapshot | None:
+        """The link's newest state after ``end_episode`` (on the ground: a link may end the
+        episode low over the pad and land after it, as MAVSDK's ``land_below_m`` does)."""
+        self.intake.update_vehicle(self.link.latest_vehicle())
+        self.intake.update_target(self.link.latest_target())
+        snap = self.intake.snapshot(self.clock.now())
+        return snap if snap.vehicle is not None and snap.target is not None else (
+            self._last_snapshot)
 
     async def _wait_episode_end(self) -> None:
         # The tick sets the event; the bound is generous wall time (lockstep runs fast).

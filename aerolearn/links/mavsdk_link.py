@@ -11,8 +11,16 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 :meth:`run` as a long-lived task (telemetry subscriptions + setpoint streaming) →
 :meth:`start_episode` → :meth:`send` every tick → :meth:`end_episode` → :meth:`close`.
 
+* **connect**: heartbeat, health, then PX4's failsafe parameters (COM_OF_LOSS_T,
+  COM_OBL_RC_ACT, NAV_RCL_ACT, COM_OBC_LOSS_T, COM_DISARM_LAND) read, checked against
+  ``failsafe_params``, optionally set, and reported in one log line
+  (:mod:`aerolearn.links.px4_failsafe`).
 * **start**: ``start = "auto"`` attaches to a vehicle that is armed and in the air, else
-  takes off (MIS_TAKEOFF_ALT set to the start altitude, arm, TAKEOFF, wait for it); then
+  takes off (MIS_TAKEOFF_ALT set to the start altitude, HOLD, arm, TAKEOFF, wait for it).
+  HOLD first because PX4 refuses ARM in OFFBOARD without a setpoint stream, the mode it
+  returns to after a landing that ended offboard; a refused arm is logged with PX4's
+  reason (its events / STATUSTEXT, and the arming-check report), HOLD and one retry, then a
+  LinkError carrying that reason. Then
   offboard is entered with a zero body-velocity setpoint sent first (PX4 refuses offboard
   without a setpoint stream); with ``fly_to_start`` the vehicle is flown to the start pose
   by offboard position setpoints before velocity control begins.
@@ -29,22 +37,27 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 * **pad**: LANDING_TARGET read through MAVSDK's MavlinkDirect plugin (present in 4.x; no
   second port needed), converted to the heading frame with the latest attitude/position
   (:func:`aerolearn.links.mavlink_target.landing_target_to_heading`).
-* **end / faults**: :meth:`end_episode` lands (if airborne), waits for ON_GROUND and
-  disarms; :meth:`hold` stops offboard (PX4 then holds), falling back to Action.hold.
+* **end**: :attr:`episode_done` turns true on the ground or once below ``land_below_m``
+  (PX4's land detector never fires under offboard velocity setpoints near the ground);
+  :meth:`end_episode` then switches to LAND, waits for PX4's landed state
+  (``land_timeout_s``; on a timeout ``on_land_timeout`` and a LinkError) and for PX4's own
+  disarm (``disarm_timeout_s``, then a disarm command).
+* **faults**: :meth:`hold` stops offboard (PX4 then holds), falling back to Action.hold;
+  :meth:`on_shutdown` (daemon exit, e.g. SIGINT) lands or holds as ``on_shutdown`` says.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import functools
 import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
-from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from typing import Any, TypeVar
 
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice, check_positive, check_range
-from aerolearn.core.errors import ConfigError, LinkError
+from aerolearn.core.errors import LinkError
 from aerolearn.core.types import (
     HOLD,
     LandingOutcome,
@@ -54,66 +67,18 @@ from aerolearn.core.types import (
     VelocityCommand,
 )
 from aerolearn.links.abandonable import call_abandonable
-from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
+from aerolearn.links.mavsdk_config import MavsdkLinkConfig
 from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
+from aerolearn.links.px4_failsafe import PARAMS, mismatches, report_line
+
+__all__ = ["MavsdkLink", "MavsdkLinkConfig"]
 
 T = TypeVar("T")
 
 log = logging.getLogger("aerolearn.links.mavsdk")
-
-
-@dataclass(frozen=True)
-class MavsdkLinkConfig:
-    """``[link]`` table for ``type = "mavsdk"`` (see configs/px4.toml for every key)."""
-
-    url: str = "udpin://127.0.0.1:14540"
-    allow_remote: bool = False
-    connect_timeout_s: float = 10.0
-    retries: int = 2
-    retry_delay_s: float = 1.0
-    health_timeout_s: float = 15.0
-    command_timeout_s: float = 5.0
-    command_retries: int = 2
-    start: Literal["auto", "takeoff", "attach"] = "auto"
-    takeoff_timeout_s: float = 30.0
-    fly_to_start: bool = True
-    start_tolerance_m: float = 0.25
-    start_timeout_s: float = 30.0
-    setpoint_rate_hz: float = 50.0
-    setpoint_timeout_s: float = 0.5
-    landing_target: Literal["mavlink", "none"] = "mavlink"
-    altitude_source: Literal["distance_sensor", "local_position"] = "distance_sensor"
-    distance_sensor_timeout_s: float = 0.5
-    land_timeout_s: float = 60.0
-    disarm_at_end: bool = True
-    link_lost_s: float = 1.0  # no telemetry this long: the link counts as lost
-
-    def __post_init__(self) -> None:
-        _check_url(self.url, self.allow_remote)
-        for key in ("connect_timeout_s", "health_timeout_s", "command_timeout_s",
-                    "takeoff_timeout_s", "start_tolerance_m", "start_timeout_s",
-                    "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s",
-                    "link_lost_s"):
-            check_positive(key, getattr(self, key))
-        check_range("retries", self.retries, 0, 100)
-        check_range("command_retries", self.command_retries, 0, 10)
-        check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)
-        check_range("setpoint_rate_hz", self.setpoint_rate_hz, 2.5, 200.0)
-        check_choice("start", self.start, ("auto", "takeoff", "attach"))
-        check_choice("landing_target", self.landing_target, ("mavlink", "none"))
-        check_choice("altitude_source", self.altitude_source,
-                     ("distance_sensor", "local_position"))
-
-
-def _check_url(url: str, allow_remote: bool) -> None:
-    scheme, sep, rest = url.partition("://")
-    if not sep or scheme not in ("udpin", "udpout", "tcpin", "tcpout", "serial"):
-        raise ConfigError("url", f"got {url!r}; expected udpin://H:P, udpout://H:P, "
-                          "tcpin://H:P, tcpout://H:P or serial:///dev/X:BAUD")
-    if scheme != "serial":
-        host = rest.rsplit(":", 1)[0]
-        if not allow_remote and host not in LOOPBACK_HOSTS:
-            raise ConfigError("url", f"host {host!r} is not loopback; set allow_remote = true")
+SHUTDOWN_CALL_S = 2.5  # bound on the land/hold call at exit (the daemon's cleanup allows 3 s)
+PARAM_READ_S = 1.0  # bound on one parameter read at connect (PX4 on loopback: ms)
+REASON_WAIT_S = 1.0  # after a refused arm: how long to wait for PX4's event/STATUSTEXT
 
 
 class MavsdkLink:
@@ -143,6 +108,8 @@ class MavsdkLink:
         self.retried_commands = 0
         self.holds_skipped = 0
         self.abandoned_calls = 0  # MAVSDK calls that never returned (dead link)
+        self.failsafe_values: dict[str, float | None] = {}
+        self.failsafe_report = ""
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -173,21 +140,26 @@ class MavsdkLink:
         self._make_plugins()
         try:
             await self._wait_healthy()
+            if self.cfg.failsafe_check == "on":
+                await self._check_failsafe()
         except LinkError:
             self._destroy()  # the daemon does not close() a link whose connect() failed
             raise
 
     def _make_plugins(self) -> None:
         from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.events import EventsAsync
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         s = self._system
         self._p = {"telemetry": TelemetryAsync(s), "action": ActionAsync(s),
-                   "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s)}
+                   "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s),
+                   "param": ParamAsync(s), "events": EventsAsync(s)}
         # The blocking plugins under MAVSDK 4.1's asyncio wrappers, for _call (commands).
-        self._s = {k: self._p[k]._plugin for k in ("action", "offboard")}
+        self._s = {k: self._p[k]._plugin for k in ("action", "offboard", "param", "events")}
 
     async def _wait_healthy(self) -> None:
         tel = self._p["telemetry"]
@@ -226,6 +198,8 @@ class MavsdkLink:
             (tel.subscribe_armed, st.on_armed),
             (tel.subscribe_landed_state, st.on_landed_state),
             (tel.subscribe_flight_mode, st.on_flight_mode),
+            (tel.subscribe_status_text, st.on_status_text),
+            (self._p["events"].subscribe_events, st.on_event),
         ]
         if self.cfg.landing_target == "mavlink":
             direct = self._p["direct"]
@@ -306,11 +280,86 @@ class MavsdkLink:
             await self._command(lambda: act.set_takeoff_altitude(start.altitude_m),
                                 "set_takeoff_alt")
         target_m = await self._call(act.get_takeoff_altitude, "get_takeoff_altitude")
-        await self._command(act.arm, "arm")
+        await self._arm()
         await self._call(act.takeoff, "takeoff")
         await self._wait_for(lambda: self.in_air
                              and -self.tel.pos[2] >= target_m - 0.15,
                              self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
+
+    async def _arm(self) -> None:
+        """HOLD, then ARM; a refusal is logged with PX4's reason, then HOLD and one retry,
+        then a LinkError carrying the reason (the daemon records a failed episode)."""
+        act = self._s["action"]
+        for attempt in range(2):
+            t0 = self.clock.now()
+            if self.flight_mode != "HOLD":
+                await self._command(act.hold, "hold before arming")
+            try:
+                await self._command(act.arm, "arm")
+                return
+            except LinkError as exc:
+                if "no answer" in str(exc) or _mavsdk_timed_out(exc):
+                    raise
+                reason = await self._refusal_reason(t0, str(exc))
+                log.warning("%s: arm refused (attempt %d): %s", self.name, attempt + 1, reason)
+                if attempt:
+                    raise LinkError(self.name, f"arm refused: {reason}") from exc
+                self.retried_commands += 1
+                await asyncio.sleep(0.5)
+
+    async def _refusal_reason(self, t0_s: float, fallback: str) -> str:
+        """What PX4 said since ``t0_s`` (events / STATUSTEXT, waited for up to
+        REASON_WAIT_S) and the current mode's problems from its arming-check report."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(REASON_WAIT_S):
+                while not self.tel.texts_since(t0_s):
+                    await asyncio.sleep(0.05)
+        parts = self.tel.texts_since(t0_s)
+        try:
+            report = await call_abandonable(self._s["events"].get_health_and_arming_checks_report,
+                                            REASON_WAIT_S, "mavsdk arming report")
+            mode = report.current_mode_intention
+            problems = [p.message for p in mode.problems]
+            if problems:
+                parts.append(f"{mode.mode_name}: {'; '.join(problems)}")
+        except Exception as exc:  # no report (ArduPilot, no metadata yet): texts suffice
+            log.debug("%s: no arming report: %r", self.name, exc)
+        return " | ".join(dict.fromkeys(parts)) or fallback
+
+    async def _check_failsafe(self) -> dict[str, float | None]:
+        """Read PX4's failsafe parameters, set the ones ``failsafe_params`` wants when
+        ``set_failsafe_params``, and log them in one line (kept in ``failsafe_report``)."""
+        prm, want = self._s["param"], self.cfg.failsafe_params
+        values: dict[str, float | None] = {}
+        for name in PARAMS:
+            values[name] = await self._get_param(prm, name)
+            if values[name] is None:  # MAVSDK retries it for ~3 s, holding up its queue:
+                break  # the rest stay unread ('?'), connect does not wait for each
+        set_names: list[str] = []
+        if self.cfg.set_failsafe_params:
+            for name, value in mismatches(values, want).items():
+                put = (functools.partial(prm.set_param_int, name, int(value)) if PARAMS[name]
+                       else functools.partial(prm.set_param_float, name, float(value)))
+                await self._command(put, f"set {name}")
+                values[name] = await self._get_param(prm, name)
+                set_names.append(name)
+        self.failsafe_values = values
+        self.failsafe_report = report_line(values, want, tuple(set_names))
+        bad = mismatches(values, want) or "WARNING" in self.failsafe_report
+        (log.warning if bad else log.info)("%s: %s", self.name, self.failsafe_report)
+        return values
+
+    async def _get_param(self, prm: Any, name: str) -> float | None:
+        """One parameter, or None if unknown or unanswered within PARAM_READ_S."""
+        from mavsdk.asyncio import MavsdkError
+
+        get = prm.get_param_int if PARAMS[name] else prm.get_param_float
+        try:
+            return float(await call_abandonable(lambda: get(name), PARAM_READ_S,
+                                                f"mavsdk get {name}"))
+        except (TimeoutError, MavsdkError) as exc:
+            log.debug("%s: get %s: %r", self.name, name, exc)
+            return None
 
     async def _enter_offboard(self) -> None:
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
@@ -349,20 +398,75 @@ class MavsdkLink:
         zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
         await self._call(lambda: off.set_velocity_body(zero), "zero setpoint")
 
+    @property
+    def episode_done(self) -> bool:
+        """The episode is over: on the ground, or armed and below ``land_below_m``."""
+        if self.tel.on_ground:
+            return True
+        v = self.tel.vehicle()
+        return bool(self.cfg.land_below_m > 0 and v is not None and self.tel.armed
+                    and v.altitude_m <= self.cfg.land_below_m)
+
     async def end_episode(self) -> LandingOutcome | None:
-        """Land (if airborne), wait for the ground, disarm. The link cannot see the pad
-        truth, so the outcome is None (the SITL endpoint reports it)."""
+        """LAND (if airborne), wait for PX4's landed state, then its own disarm (or
+        disarm). Every wait is bounded; a landing that does not finish in
+        ``land_timeout_s`` takes ``on_land_timeout`` and raises LinkError. The link cannot
+        see the pad truth, so the outcome is None."""
         self._streaming = False
         act = self._s["action"]
         if self.in_air:
             await self._command(act.land, "land")
-            await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
-                                 "did not land")
+            try:
+                await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
+                                     "PX4 reported no landing")
+            except LinkError as exc:
+                await self._after_land_timeout(str(exc))
+                raise
         if self.cfg.disarm_at_end and self.tel.armed:
-            await self._command(act.disarm, "disarm")
-            await self._wait_for(lambda: not self.tel.armed, self.cfg.command_timeout_s,
-                                 "telemetry still armed after disarm")
+            try:  # PX4 disarms COM_DISARM_LAND after it detects the landing
+                await self._wait_for(lambda: not self.tel.armed, self.cfg.disarm_timeout_s,
+                                     "no auto-disarm")
+            except LinkError:
+                await self._command(act.disarm, "disarm")
+                await self._wait_for(lambda: not self.tel.armed, self.cfg.command_timeout_s,
+                                     "telemetry still armed after disarm")
         return None
+
+    async def _after_land_timeout(self, why: str) -> None:
+        action = self.cfg.on_land_timeout
+        log.warning("%s: %s; on_land_timeout = %r", self.name, why, action)
+        if action == "land":
+            return  # LAND stays engaged: PX4 lands and disarms by itself
+        act = self._s["action"]
+        try:
+            await self._call(act.hold if action == "hold" else act.disarm, action)
+        except LinkError as exc:
+            log.warning("%s: %s after the land timeout failed: %s", self.name, action, exc)
+
+    async def on_shutdown(self) -> str:
+        """The daemon is exiting (SIGINT/SIGTERM or a failure) with this link open: in the
+        air, ``on_shutdown`` (land or hold); armed on the ground, disarm. Logged; each call
+        bounded (``SHUTDOWN_CALL_S``) so the exit never hangs. Returns what was done."""
+        self._streaming = False
+        self._setpoint = HOLD
+        if not self._s or not self.tel.armed:
+            return "nothing (disarmed)"
+        t_pos = self.tel.t_pos
+        if t_pos is None or self.clock.now() - t_pos > self.cfg.link_lost_s:
+            log.warning("%s: exiting with the link lost; the vehicle's failsafe acts", self.name)
+            return "nothing (link lost)"
+        act = self._s["action"]
+        what = self.cfg.on_shutdown if self.in_air else "disarm"
+        log.warning("%s: exiting with the vehicle armed %s: %s", self.name,
+                    "in the air" if self.in_air else "on the ground", what)
+        fn = {"land": act.land, "hold": act.hold, "disarm": act.disarm}[what]
+        try:
+            await call_abandonable(fn, SHUTDOWN_CALL_S, f"mavsdk {what}")
+        except Exception as exc:  # logged; the exit goes on
+            log.error("%s: %s at exit failed: %r", self.name, what, exc)
+            return f"{what} failed"
+        log.warning("%s: %s accepted by the vehicle", self.name, what)
+        return what
 
     async def hold(self) -> None:
         """Stop offboard (PX4 falls back to Hold); if that fails, command Hold directly.

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from typing import Any
 
 from aerolearn.core.clock import Clock
@@ -42,6 +43,7 @@ class MavsdkTelemetry:
         self.landed_state = 0
         self.flight_mode = ""
         self.dropped_targets = 0
+        self.texts: deque[tuple[float, str]] = deque(maxlen=32)  # (t_s, STATUSTEXT / event)
 
     @property
     def in_air(self) -> bool:
@@ -83,6 +85,18 @@ class MavsdkTelemetry:
 
     def on_flight_mode(self, mode: Any) -> None:
         self.flight_mode = getattr(mode, "name", str(mode))
+
+    def on_status_text(self, st: Any) -> None:
+        """STATUSTEXT (older PX4, ArduPilot): kept for the reasons of refusals."""
+        self.texts.append((self.clock.now(), str(st.text)))
+
+    def on_event(self, ev: Any) -> None:
+        """A PX4 event (PX4 1.14+ reports e.g. "Arming denied: ..." as events only)."""
+        self.texts.append((self.clock.now(), str(ev.message)))
+
+    def texts_since(self, t_s: float) -> list[str]:
+        """Texts received at or after ``t_s`` (link clock), oldest first."""
+        return [text for t, text in self.texts if t >= t_s]
 
     def on_landing_target(self, msg: Any) -> None:
         """LANDING_TARGET as MavlinkDirect's JSON fields → pad in the heading frame."""

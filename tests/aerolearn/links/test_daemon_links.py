@@ -420,6 +420,6 @@ async def test_mavsdk_link_cut_under_the_daemon_holds_then_fails_safe(
     assert requests and requests[0] <= cfg.telemetry.land_s + 0.2
     fs = next(e for e in vehicle.events if e.kind == "failsafe")
     age = float(fs.detail.split("age=")[1])
-    assert 1.0 < age <= 1.05
+    assert 1.0 <= age <= 1.05  # age > COM_OF_LOSS_T, logged to 3 decimals (1.000 possible)
     report("daemon/mavsdk cut: daemon hold request after cut s", requests[0])
     report("daemon/mavsdk cut: vehicle failsafe setpoint age s", age)

@@ -13,6 +13,7 @@ import math
 import sys
 import textwrap
 from collections.abc import AsyncIterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -215,7 +216,7 @@ async def test_link_cut_mid_flight_holds_then_lands(
                    "failsafe landing")
     fs = next(e for e in vehicle.events if e.kind == "failsafe")
     age = float(fs.detail.split("age=")[1])
-    assert 1.0 < age <= 1.02  # COM_OF_LOSS_T = 1 s (vehicle time)
+    assert 1.0 <= age <= 1.02  # > COM_OF_LOSS_T = 1 s (vehicle time), logged to 3 decimals
     land = next(e for e in vehicle.events if "->LAND" in e.detail)
     assert land.t_s - fs.t_s == pytest.approx(2.0, abs=0.02)
     report("offboard-loss failsafe engage s (link cut)", age)
@@ -268,7 +269,7 @@ async def test_daemon_killed_failsafe_engages_within_com_of_loss_t(
                 await proc.wait()
     fs = next(e for e in vehicle.events if e.kind == "failsafe")
     age = float(fs.detail.split("age=")[1])
-    assert 1.0 < age <= 1.02
+    assert 1.0 <= age <= 1.02
     assert vehicle.logic.mode is Mode.HOLD and vehicle.logic.flying
     report("offboard-loss failsafe engage s (daemon kill -9)", age)
 
@@ -299,6 +300,8 @@ def test_shipped_configs_load(name: str) -> None:
     assert table.pop("type") == "mavsdk"
     cfg = from_mapping(MavsdkLinkConfig, table, prefix="link", source=name)
     if name == "px4.toml":  # documents the defaults: they must be the real ones
-        assert cfg == MavsdkLinkConfig()
+        shipped = {"failsafe_params": {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4.0},
+                   "set_failsafe_params": True}  # the defaults expect and set nothing
+        assert cfg == replace(MavsdkLinkConfig(), **shipped)
     else:
         assert cfg.retries == 5 and cfg.url == "udpin://127.0.0.1:14540"
