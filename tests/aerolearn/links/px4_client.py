@@ -1,8 +1,9 @@
 """A daemon-like client for the PX4 SIH tests, run as its own process.
 
-``python px4_client.py URL FORWARD_MPS`` connects a MavsdkLink configured by
-configs/px4.toml's ``[link]`` (URL replaced), takes off, enters offboard and streams
-``FORWARD_MPS`` forward at 50 Hz like the daemon's tick; prints ``FLYING`` once in offboard.
+``python px4_client.py URL FORWARD_MPS [ON_SHUTDOWN]`` connects a MavsdkLink configured by
+configs/px4.toml's ``[link]`` (URL and optionally ``on_shutdown`` replaced), takes off,
+enters offboard and streams ``FORWARD_MPS`` forward at 50 Hz like the daemon's tick;
+prints ``FLYING`` once in offboard.
 SIGINT/SIGTERM: ``link.on_shutdown()`` (the configured land/hold), then exit 130, as the
 daemon does. The tests kill it with -9 (failsafe) or SIGINT (shutdown action).
 """
@@ -30,8 +31,11 @@ def shipped_config(url: str) -> MavsdkLinkConfig:
     return replace(from_mapping(MavsdkLinkConfig, table, prefix="link"), url=url)
 
 
-async def main(url: str, forward_mps: float) -> int:
-    link = MavsdkLink(replace(shipped_config(url), fly_to_start=False), RealClock())
+async def main(url: str, forward_mps: float, on_shutdown: str | None) -> int:
+    cfg = replace(shipped_config(url), fly_to_start=False)
+    if on_shutdown is not None:
+        cfg = replace(cfg, on_shutdown=on_shutdown)  # type: ignore[arg-type]
+    link = MavsdkLink(cfg, RealClock())
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -55,4 +59,5 @@ async def main(url: str, forward_mps: float) -> int:
 
 if __name__ == "__main__":
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
-    sys.exit(asyncio.run(main(sys.argv[1], float(sys.argv[2]))))
+    on_shutdown = sys.argv[3] if len(sys.argv) > 3 else None
+    sys.exit(asyncio.run(main(sys.argv[1], float(sys.argv[2]), on_shutdown)))

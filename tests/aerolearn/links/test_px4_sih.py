@@ -158,11 +158,22 @@ class Observer:
 
 
 @contextlib.contextmanager
-def client(url: str, forward_mps: float) -> Iterator[subprocess.Popen[str]]:
+def client(url: str, forward_mps: float, *extra: str) -> Iterator[subprocess.Popen[str]]:
     """tests/aerolearn/links/px4_client.py as a process; killed (if still running) after."""
+    yield from _process([sys.executable, str(CLIENT), url, str(forward_mps), *extra])
+
+
+@contextlib.contextmanager
+def daemon_cli(config: Path, data_dir: Path) -> Iterator[subprocess.Popen[str]]:
+    """``aerolearn run --config CONFIG`` as a process; killed (if still running) after."""
+    yield from _process([sys.executable, "-m", "aerolearn.cli", "run", "--config",
+                         str(config), "--data-dir", str(data_dir)])
+
+
+def _process(cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, str(CLIENT), url, str(forward_mps)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
     try:
         yield proc
     finally:
@@ -239,19 +250,57 @@ def test_kill_9_mid_offboard_engages_the_shipped_failsafe(observed: Any, report:
              "PX4 landing and disarming after the failsafe")
 
 
-def test_sigint_in_the_air_lands_and_exits_130(observed: Any) -> None:
-    """SIGINT to the client flying offboard: on_shutdown = "land" (configs/px4.toml)
-    switches PX4 to LAND, the client exits 130, and PX4 lands and disarms."""
+def flying_steady(obs: Observer) -> Any:
+    """The newest HEARTBEAT if PX4 is armed and in the air in OFFBOARD or HOLD."""
+    if not obs.modes or not obs.landed or obs.landed[-1][1] != 2:  # 2: IN_AIR
+        return None
+    t, mode, armed = obs.modes[-1]
+    return (t, mode, armed) if armed and mode in (OFFBOARD, HOLD) else None
+
+
+def test_sigint_to_the_daemon_in_the_air_lands_and_exits_130(observed: Any,
+                                                              tmp_path: Path) -> None:
+    """``aerolearn run`` with configs/px4.toml (url, a scripted pad that never moves, no
+    real-time priority on this shared machine) against PX4: once the first episode flies,
+    SIGINT → the daemon lands the vehicle (on_shutdown = "land"), exits 130, and PX4 lands
+    and disarms. (No pad camera here, so the daemon holds in the air, as it should.)"""
     sih, obs = observed
-    with client(sih.url, 0.0) as proc:
+    text = (ROOT / "configs" / "px4.toml").read_text()
+    for old, new in (('url = "udpin://127.0.0.1:14540"', f'url = "{sih.url}"'),
+                     ("realtime_priority = 20", "realtime_priority = 0"),
+                     ("fly_to_start = true", "fly_to_start = false")):
+        assert old in text
+        text = text.replace(old, new)
+    config = tmp_path / "px4-test.toml"
+    config.write_text(text + '\n[gamepad]\ntype = "scripted"\n\n[session]\nlive_status = false\n')
+    with daemon_cli(config, tmp_path / "data") as proc:
+        wait_obs(lambda: flying_steady(obs), 150, "the daemon's first episode in the air")
+        time.sleep(1.0)
+        t_int = obs.t_boot_s
+        proc.send_signal(signal.SIGINT)
+        lines = wait_line(proc, "aerolearn: stopped by signal", 30)
+        assert proc.wait(15) == 130
+    assert any("exiting with the vehicle armed in the air: land" in x for x in lines)
+    assert not any("Traceback" in x for x in lines)
+    landing = wait_obs(lambda: obs.first_after(t_int, lambda e: e[1] == LAND), 5,
+                       "PX4 in LAND after SIGINT")
+    wait_obs(lambda: obs.first_after(landing[0], lambda e: not e[2]), 40,
+             "PX4 landing and disarming after SIGINT")
+
+
+def test_sigint_with_on_shutdown_hold_leaves_px4_holding(observed: Any) -> None:
+    """The link's other exit action: on_shutdown = "hold" → PX4 holds in the air (armed)
+    after the client exits 130, instead of flying on or landing."""
+    sih, obs = observed
+    with client(sih.url, 0.0, "hold") as proc:
         wait_line(proc, "FLYING", 120)
         time.sleep(0.5)
         t_int = obs.t_boot_s
         proc.send_signal(signal.SIGINT)
         lines = wait_line(proc, "SHUTDOWN", 20)
-        assert lines[-1] == "SHUTDOWN land"
+        assert lines[-1] == "SHUTDOWN hold"
         assert proc.wait(15) == 130
-    landing = wait_obs(lambda: obs.first_after(t_int, lambda e: e[1] == LAND), 5,
-                       "PX4 in LAND after SIGINT")
-    wait_obs(lambda: obs.first_after(landing[0], lambda e: not e[2]), 40,
-             "PX4 landing and disarming after SIGINT")
+    held = wait_obs(lambda: obs.first_after(t_int, lambda e: e[1] == HOLD), 5,
+                    "PX4 in HOLD after SIGINT")
+    time.sleep(2.0)  # still holding, armed, a while after the client is gone
+    assert obs.modes[-1][1] == HOLD and obs.modes[-1][2] and obs.modes[-1][0] > held[0]
