@@ -59,8 +59,9 @@ def usable(sitl: Path) -> Path:
 
 
 def skip_reason() -> str:
-    return ("PX4 SITL not found: set AEROLEARN_PX4_SITL or provide "
-            f"{ROOT.parent / 'shared' / 'px4-sitl'}")
+    env = os.environ.get("AEROLEARN_PX4_SITL")
+    where = f"AEROLEARN_PX4_SITL={env}" if env else str(ROOT.parent / "shared" / "px4-sitl")
+    return f"PX4 SITL (run-sih, stop-sih) not found at {where}"
 
 
 @dataclass(frozen=True)

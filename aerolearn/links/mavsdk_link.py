@@ -1,11 +1,9 @@
 """The PX4 / ArduPilot link through MAVSDK 4.x (the native in-process binding).
 
-``mavsdk`` is imported here and nowhere else. MAVSDK 4 runs in-process (no
-mavsdk_server); its asyncio wrappers offload blocking calls to executor threads and feed
-subscriptions through ``call_soon_threadsafe``, so nothing here blocks the event loop.
-Every call to the vehicle is bounded by ``command_timeout_s`` (or the step's own timeout);
-arm, disarm, offboard start, land and parameter sets are sent again (``command_retries``)
-when MAVSDK reports TIMEOUT — on a lossy radio all of MAVSDK's own resends can be lost.
+``mavsdk`` is imported here and in :mod:`aerolearn.links.mavsdk_calls` (bounded calls,
+re-sends on a MAVSDK TIMEOUT, the failsafe-parameter check), nowhere else. MAVSDK 4 runs
+in-process (no mavsdk_server); its subscriptions arrive through ``call_soon_threadsafe``,
+so nothing here blocks the event loop.
 
 Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health) →
 :meth:`run` as a long-lived task (telemetry subscriptions + setpoint streaming) →
@@ -17,13 +15,11 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
   (:mod:`aerolearn.links.px4_failsafe`).
 * **start**: ``start = "auto"`` attaches to a vehicle that is armed and in the air, else
   takes off (MIS_TAKEOFF_ALT set to the start altitude, HOLD, arm, TAKEOFF, wait for it).
-  HOLD first because PX4 refuses ARM in OFFBOARD without a setpoint stream, the mode it
-  returns to after a landing that ended offboard; a refused arm is logged with PX4's
-  reason (its events / STATUSTEXT, and the arming-check report), HOLD and one retry, then a
-  LinkError carrying that reason. Then
-  offboard is entered with a zero body-velocity setpoint sent first (PX4 refuses offboard
-  without a setpoint stream); with ``fly_to_start`` the vehicle is flown to the start pose
-  by offboard position setpoints before velocity control begins.
+  HOLD first: PX4 refuses ARM in OFFBOARD without a setpoint stream, the mode it returns
+  to after a landing that ended offboard. A refused arm is logged with PX4's reason (its
+  events / STATUSTEXT and arming-check report), then HOLD and one retry, then a LinkError
+  carrying the reason. Offboard is entered with a zero setpoint sent first; with
+  ``fly_to_start`` the vehicle flies to the start pose by offboard position setpoints.
 * **streaming**: the newest :meth:`send` value is sent as VelocityBodyYawspeed at
   ``setpoint_rate_hz`` (MAVSDK also re-sends the last one at 20 Hz by itself, so the
   vehicle keeps its > 2 Hz stream even if this loop stalls; if this *process* dies, the
@@ -49,12 +45,10 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import functools
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable
-from typing import Any, TypeVar
+from collections.abc import AsyncIterator, Callable
+from typing import Any
 
 from aerolearn.core.clock import Clock
 from aerolearn.core.errors import LinkError
@@ -67,21 +61,17 @@ from aerolearn.core.types import (
     VelocityCommand,
 )
 from aerolearn.links.abandonable import call_abandonable
+from aerolearn.links.mavsdk_calls import MavsdkCalls
 from aerolearn.links.mavsdk_config import MavsdkLinkConfig
 from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
-from aerolearn.links.px4_failsafe import PARAMS, mismatches, report_line
 
 __all__ = ["MavsdkLink", "MavsdkLinkConfig"]
 
-T = TypeVar("T")
-
 log = logging.getLogger("aerolearn.links.mavsdk")
 SHUTDOWN_CALL_S = 2.5  # bound on the land/hold call at exit (the daemon's cleanup allows 3 s)
-PARAM_READ_S = 1.0  # bound on one parameter read at connect (PX4 on loopback: ms)
-REASON_WAIT_S = 1.0  # after a refused arm: how long to wait for PX4's event/STATUSTEXT
 
 
-class MavsdkLink:
+class MavsdkLink(MavsdkCalls):
     """``Link`` to a PX4-like autopilot through MAVSDK 4.x (see the module docstring)."""
 
     name = "mavsdk"
@@ -91,25 +81,19 @@ class MavsdkLink:
         """``tick_hz`` and ``seed`` come with the daemon's common link constructor; a hardware
         link needs neither (its stream rate is its own config's)."""
         del tick_hz, seed
-        self.cfg = cfg
-        self.clock = clock
+        super().__init__(cfg, MavsdkTelemetry(
+            clock, altitude_source=cfg.altitude_source,
+            distance_sensor_timeout_s=cfg.distance_sensor_timeout_s))
         self._mavsdk: Any = None
         self._system: Any = None
         self._p: dict[str, Any] = {}  # plugins: telemetry, action, offboard, direct
-        self._s: dict[str, Any] = {}  # their blocking counterparts: action, offboard
         self._setpoint: VelocityCommand = HOLD
         self._streaming = False
-        self.tel = MavsdkTelemetry(clock, altitude_source=cfg.altitude_source,
-                                   distance_sensor_timeout_s=cfg.distance_sensor_timeout_s)
         self._t_setpoint = -math.inf  # link clock of the newest send()
         self.sent_setpoints = 0
         self.failed_setpoints = 0
         self.stale_setpoints = 0
-        self.retried_commands = 0
         self.holds_skipped = 0
-        self.abandoned_calls = 0  # MAVSDK calls that never returned (dead link)
-        self.failsafe_values: dict[str, float | None] = {}
-        self.failsafe_report = ""
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -251,10 +235,6 @@ class MavsdkLink:
     def in_air(self) -> bool:
         return self.tel.in_air
 
-    @property
-    def flight_mode(self) -> str:
-        return self.tel.flight_mode
-
     async def start_episode(self, start: StartPose | None) -> None:
         st = self.tel
         await self._wait_for(lambda: st.t_pos is not None and st.landed_state != 0
@@ -282,84 +262,17 @@ class MavsdkLink:
         target_m = await self._call(act.get_takeoff_altitude, "get_takeoff_altitude")
         await self._arm()
         await self._call(act.takeoff, "takeoff")
-        await self._wait_for(lambda: self.in_air
-                             and -self.tel.pos[2] >= target_m - 0.15,
-                             self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
+        seen = {"TAKEOFF": False}
 
-    async def _arm(self) -> None:
-        """HOLD, then ARM; a refusal is logged with PX4's reason, then HOLD and one retry,
-        then a LinkError carrying the reason (the daemon records a failed episode)."""
-        act = self._s["action"]
-        for attempt in range(2):
-            t0 = self.clock.now()
-            if self.flight_mode != "HOLD":
-                await self._command(act.hold, "hold before arming")
-            try:
-                await self._command(act.arm, "arm")
-                return
-            except LinkError as exc:
-                if "no answer" in str(exc) or _mavsdk_timed_out(exc):
-                    raise
-                reason = await self._refusal_reason(t0, str(exc))
-                log.warning("%s: arm refused (attempt %d): %s", self.name, attempt + 1, reason)
-                if attempt:
-                    raise LinkError(self.name, f"arm refused: {reason}") from exc
-                self.retried_commands += 1
-                await asyncio.sleep(0.5)
+        def done() -> bool:
+            """Altitude above ground (range sensor when fresh; PX4's local z drifts by tens
+            of cm between flights), or PX4 done: TAKEOFF seen, then HOLD."""
+            seen["TAKEOFF"] = seen["TAKEOFF"] or self.flight_mode == "TAKEOFF"
+            v = self.tel.vehicle()
+            high = v is not None and v.altitude_m >= target_m - 0.15
+            return self.in_air and (high or (seen["TAKEOFF"] and self.flight_mode == "HOLD"))
 
-    async def _refusal_reason(self, t0_s: float, fallback: str) -> str:
-        """What PX4 said since ``t0_s`` (events / STATUSTEXT, waited for up to
-        REASON_WAIT_S) and the current mode's problems from its arming-check report."""
-        with contextlib.suppress(TimeoutError):
-            async with asyncio.timeout(REASON_WAIT_S):
-                while not self.tel.texts_since(t0_s):
-                    await asyncio.sleep(0.05)
-        parts = self.tel.texts_since(t0_s)
-        try:
-            report = await call_abandonable(self._s["events"].get_health_and_arming_checks_report,
-                                            REASON_WAIT_S, "mavsdk arming report")
-            mode = report.current_mode_intention
-            problems = [p.message for p in mode.problems]
-            if problems:
-                parts.append(f"{mode.mode_name}: {'; '.join(problems)}")
-        except Exception as exc:  # no report (ArduPilot, no metadata yet): texts suffice
-            log.debug("%s: no arming report: %r", self.name, exc)
-        return " | ".join(dict.fromkeys(parts)) or fallback
-
-    async def _check_failsafe(self) -> dict[str, float | None]:
-        """Read PX4's failsafe parameters, set the ones ``failsafe_params`` wants when
-        ``set_failsafe_params``, and log them in one line (kept in ``failsafe_report``)."""
-        prm, want = self._s["param"], self.cfg.failsafe_params
-        values: dict[str, float | None] = {}
-        for name in PARAMS:
-            values[name] = await self._get_param(prm, name)
-            if values[name] is None:  # MAVSDK retries it for ~3 s, holding up its queue:
-                break  # the rest stay unread ('?'), connect does not wait for each
-        set_names: list[str] = []
-        if self.cfg.set_failsafe_params:
-            for name, value in mismatches(values, want).items():
-                put = (functools.partial(prm.set_param_int, name, int(value)) if PARAMS[name]
-                       else functools.partial(prm.set_param_float, name, float(value)))
-                await self._command(put, f"set {name}")
-                values[name] = await self._get_param(prm, name)
-                set_names.append(name)
-        self.failsafe_values = values
-        self.failsafe_report = report_line(values, want, tuple(set_names))
-        bad = mismatches(values, want) or "WARNING" in self.failsafe_report
-        (log.warning if bad else log.info)("%s: %s", self.name, self.failsafe_report)
-        return values
-
-    async def _get_param(self, prm: Any, name: str) -> float | None:
-        """One parameter, or None if unknown or unanswered within PARAM_READ_S."""
-        from mavsdk.asyncio import MavsdkError
-
-        get = prm.get_param_int if PARAMS[name] else prm.get_param_float
-        try:
-            return float(await call_abandonable(lambda: get(name), PARAM_READ_S,
-                                                f"mavsdk get {name}"))
-        except (TimeoutError, MavsdkError) as exc:
-            log.debug("%s: get %s: %r", self.name, name, exc)
-            return None
+        await self._wait_for(done, self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
 
     async def _enter_offboard(self) -> None:
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
@@ -487,61 +400,6 @@ class MavsdkLink:
             if "no answer" in str(exc):
                 raise  # timed out: the link is dead, do not start another blocking call
             await self._call(self._s["action"].hold, "hold")
-
-    # -- helpers ------------------------------------------------------------------------
-    async def _bounded(self, aw: Awaitable[T], what: str) -> T:
-        from mavsdk.asyncio import MavsdkError
-
-        try:
-            async with asyncio.timeout(self.cfg.command_timeout_s):
-                return await aw
-        except TimeoutError:
-            raise LinkError(self.name, f"{what}: no answer within "
-                            f"{self.cfg.command_timeout_s} s") from None
-        except MavsdkError as exc:
-            raise LinkError(self.name, f"{what}: {exc}") from exc
-
-    async def _call(self, fn: Callable[[], T], what: str) -> T:
-        """One blocking MAVSDK call, bounded by ``command_timeout_s``, in a thread that is
-        abandoned (counted in ``abandoned_calls``) if it never returns
-        (:mod:`aerolearn.links.abandonable`: a dead link must not hang the exit)."""
-        from mavsdk.asyncio import MavsdkError
-
-        try:
-            return await call_abandonable(fn, self.cfg.command_timeout_s, f"mavsdk {what}")
-        except TimeoutError:
-            self.abandoned_calls += 1
-            raise LinkError(self.name, f"{what}: no answer within "
-                            f"{self.cfg.command_timeout_s} s") from None
-        except MavsdkError as exc:
-            raise LinkError(self.name, f"{what}: {exc}") from exc
-
-    async def _command(self, make: Callable[[], T], what: str) -> T:
-        """An idempotent command (arm, disarm, mode, parameter), sent again up to
-        ``command_retries`` times when MAVSDK timed out waiting for its ACK — on a lossy
-        radio all of MAVSDK's own resends can be lost. A denial is final."""
-        for _ in range(self.cfg.command_retries):
-            try:
-                return await self._call(make, what)
-            except LinkError as exc:
-                if not _mavsdk_timed_out(exc):
-                    raise
-                self.retried_commands += 1
-        return await self._call(make, what)
-
-    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        try:
-            async with asyncio.timeout(timeout_s):
-                while not cond():
-                    await asyncio.sleep(0.02)
-        except TimeoutError:
-            raise LinkError(self.name, f"{what} within {timeout_s} s") from None
-
-
-def _mavsdk_timed_out(exc: BaseException) -> bool:
-    """True if ``exc`` wraps a MAVSDK result TIMEOUT (no ACK after MAVSDK's resends)."""
-    result = getattr(exc.__cause__, "result", None)
-    return getattr(result, "name", "") == "TIMEOUT"
 
 
 async def _consume(gen: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]) -> None:

@@ -57,15 +57,21 @@ async def descend_until_done(link: MavsdkLink, timeout_s: float = 40.0) -> float
 
 async def velocity_step(link: MavsdkLink, speed_mps: float, duration_s: float
                         ) -> list[tuple[float, float]]:
-    """Command ``speed_mps`` forward for ``duration_s``; (t since step, forward speed)."""
-    out = []
-    t0 = time.monotonic()
-    while (t := time.monotonic() - t0) < duration_s:
+    """After 2 s of zero velocity (settle), command ``speed_mps`` forward for
+    ``duration_s``; returns (telemetry time since the step, forward speed) samples."""
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end:
+        link.send(VelocityCommand())
+        await asyncio.sleep(0.02)
+    out: list[tuple[float, float]] = []
+    t0 = link.clock.now()
+    while link.clock.now() - t0 < duration_s:
         link.send(VelocityCommand(speed_mps, 0.0, 0.0, 0.0))
         v = link.latest_vehicle()
         assert v is not None
         fwd = v.vel_ned_mps[0] * math.cos(v.yaw_rad) + v.vel_ned_mps[1] * math.sin(v.yaw_rad)
-        out.append((t, fwd))
+        if not out or v.t_s - t0 > out[-1][0]:
+            out.append((v.t_s - t0, fwd))
         await asyncio.sleep(0.02)
     return out
 
@@ -95,7 +101,7 @@ async def test_two_consecutive_episodes_land_disarm_rearm(px4_sih: Any, run_link
             await link.end_episode()
             assert link.tel.on_ground and not link.tel.armed
             report(f"px4 sih: episode {episode} end altitude m", alt)
-        assert link.retried_commands == 0  # the second arm went through first time
+        assert link.refused_arms == 0  # the second arm went through first time
 
 
 async def test_a_refused_arm_is_a_link_error_with_px4s_reason(px4_sih: Any, run_link: Any,
@@ -107,7 +113,7 @@ async def test_a_refused_arm_is_a_link_error_with_px4s_reason(px4_sih: Any, run_
     async with run_link(link):
         with pytest.raises(LinkError, match="arm refused") as err:
             await link.start_episode(START)
-        assert link.retried_commands == 1
+        assert link.refused_arms == 2  # the first try and the one retry after HOLD
         reason = str(err.value).split("arm refused: ", 1)[1]
         assert reason and "COMMAND_DENIED" not in reason  # PX4's words, not MAVSDK's code
         assert not link.tel.armed
