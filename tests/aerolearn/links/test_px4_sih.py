@@ -104,6 +104,20 @@ async def test_two_consecutive_episodes_land_disarm_rearm(px4_sih: Any, run_link
         assert link.refused_arms == 0  # the second arm went through first time
 
 
+async def test_a_landing_that_overruns_is_a_link_error_then_the_configured_hold(
+        px4_sih: Any, run_link: Any, wait: Any) -> None:
+    """land_timeout_s far too short for PX4's LAND: end_episode raises a LinkError (the
+    daemon records a failed episode) after switching PX4 to HOLD (on_land_timeout)."""
+    sih = px4_sih()
+    link = link_for(sih.url, land_timeout_s=1.0, on_land_timeout="hold")
+    async with run_link(link):
+        await link.start_episode(START)
+        with pytest.raises(LinkError, match="PX4 reported no landing within 1.0 s"):
+            await link.end_episode()
+        await wait(lambda: link.flight_mode == "HOLD", 3.0, "HOLD after the land timeout")
+        assert link.in_air and link.tel.armed
+
+
 async def test_a_refused_arm_is_a_link_error_with_px4s_reason(px4_sih: Any, run_link: Any,
                                                               wait: Any) -> None:
     """PX4 set to require arm authorisation (no authoriser runs): the link retries once
