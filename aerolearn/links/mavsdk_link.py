@@ -1,21 +1,25 @@
 """The PX4 / ArduPilot link through MAVSDK 4.x (the native in-process binding).
 
-``mavsdk`` is imported here and nowhere else. MAVSDK 4 runs in-process (no
-mavsdk_server); its asyncio wrappers offload blocking calls to executor threads and feed
-subscriptions through ``call_soon_threadsafe``, so nothing here blocks the event loop.
-Every call to the vehicle is bounded by ``command_timeout_s`` (or the step's own timeout);
-arm, disarm, offboard start, land and parameter sets are sent again (``command_retries``)
-when MAVSDK reports TIMEOUT — on a lossy radio all of MAVSDK's own resends can be lost.
+``mavsdk`` is imported here and in :mod:`aerolearn.links.mavsdk_calls` (bounded calls,
+re-sends on a MAVSDK TIMEOUT, the failsafe-parameter check), nowhere else. MAVSDK 4 runs
+in-process (no mavsdk_server); its subscriptions arrive through ``call_soon_threadsafe``,
+so nothing here blocks the event loop.
 
 Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health) →
 :meth:`run` as a long-lived task (telemetry subscriptions + setpoint streaming) →
 :meth:`start_episode` → :meth:`send` every tick → :meth:`end_episode` → :meth:`close`.
 
+* **connect**: heartbeat, health, then PX4's failsafe parameters (COM_OF_LOSS_T,
+  COM_OBL_RC_ACT, NAV_RCL_ACT, COM_OBC_LOSS_T, COM_DISARM_LAND) read, checked against
+  ``failsafe_params``, optionally set, and reported in one log line
+  (:mod:`aerolearn.links.px4_failsafe`).
 * **start**: ``start = "auto"`` attaches to a vehicle that is armed and in the air, else
-  takes off (MIS_TAKEOFF_ALT set to the start altitude, arm, TAKEOFF, wait for it); then
-  offboard is entered with a zero body-velocity setpoint sent first (PX4 refuses offboard
-  without a setpoint stream); with ``fly_to_start`` the vehicle is flown to the start pose
-  by offboard position setpoints before velocity control begins.
+  takes off (MIS_TAKEOFF_ALT set to the start altitude, HOLD, arm, TAKEOFF, wait for it).
+  HOLD first: PX4 refuses ARM in OFFBOARD without a setpoint stream, the mode it returns
+  to after a landing that ended offboard. A refused arm is logged with PX4's reason (its
+  events / STATUSTEXT and arming-check report), then HOLD and one retry, then a LinkError
+  carrying the reason. Offboard is entered with a zero setpoint sent first; with
+  ``fly_to_start`` the vehicle flies to the start pose by offboard position setpoints.
 * **streaming**: the newest :meth:`send` value is sent as VelocityBodyYawspeed at
   ``setpoint_rate_hz`` (MAVSDK also re-sends the last one at 20 Hz by itself, so the
   vehicle keeps its > 2 Hz stream even if this loop stalls; if this *process* dies, the
@@ -29,8 +33,13 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 * **pad**: LANDING_TARGET read through MAVSDK's MavlinkDirect plugin (present in 4.x; no
   second port needed), converted to the heading frame with the latest attitude/position
   (:func:`aerolearn.links.mavlink_target.landing_target_to_heading`).
-* **end / faults**: :meth:`end_episode` lands (if airborne), waits for ON_GROUND and
-  disarms; :meth:`hold` stops offboard (PX4 then holds), falling back to Action.hold.
+* **end**: :attr:`episode_done` turns true on the ground or once below ``land_below_m``
+  (PX4's land detector never fires under offboard velocity setpoints near the ground);
+  :meth:`end_episode` then switches to LAND, waits for PX4's landed state
+  (``land_timeout_s``; on a timeout ``on_land_timeout`` and a LinkError) and for PX4's own
+  disarm (``disarm_timeout_s``, then a disarm command).
+* **faults**: :meth:`hold` stops offboard (PX4 then holds), falling back to Action.hold;
+  :meth:`on_shutdown` (daemon exit, e.g. SIGINT) lands or holds as ``on_shutdown`` says.
 """
 
 from __future__ import annotations
@@ -38,13 +47,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable
-from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from collections.abc import AsyncIterator, Callable
+from typing import Any
 
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice, check_positive, check_range, check_unit_limit
-from aerolearn.core.errors import ConfigError, LinkError
+from aerolearn.core.errors import LinkError
 from aerolearn.core.types import (
     HOLD,
     LandingOutcome,
@@ -54,73 +61,17 @@ from aerolearn.core.types import (
     VelocityCommand,
 )
 from aerolearn.links.abandonable import call_abandonable
-from aerolearn.links.mavlink_target import LOOPBACK_HOSTS
+from aerolearn.links.mavsdk_calls import MavsdkCalls
+from aerolearn.links.mavsdk_config import MavsdkLinkConfig
 from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 
-T = TypeVar("T")
+__all__ = ["MavsdkLink", "MavsdkLinkConfig"]
 
 log = logging.getLogger("aerolearn.links.mavsdk")
+SHUTDOWN_CALL_S = 2.5  # bound on the land/hold call at exit (the daemon's cleanup allows 3 s)
 
 
-@dataclass(frozen=True)
-class MavsdkLinkConfig:
-    """``[link]`` table for ``type = "mavsdk"`` (see configs/px4.toml for every key)."""
-
-    url: str = "udpin://127.0.0.1:14540"
-    allow_remote: bool = False
-    connect_timeout_s: float = 10.0
-    retries: int = 2
-    retry_delay_s: float = 1.0
-    health_timeout_s: float = 15.0
-    command_timeout_s: float = 5.0
-    command_retries: int = 2
-    start: Literal["auto", "takeoff", "attach"] = "auto"
-    takeoff_timeout_s: float = 30.0
-    fly_to_start: bool = True
-    start_tolerance_m: float = 0.25
-    start_timeout_s: float = 30.0
-    setpoint_rate_hz: float = 50.0
-    setpoint_timeout_s: float = 0.5
-    landing_target: Literal["mavlink", "none"] = "mavlink"
-    altitude_source: Literal["distance_sensor", "local_position"] = "distance_sensor"
-    distance_sensor_timeout_s: float = 0.5
-    land_timeout_s: float = 60.0
-    disarm_at_end: bool = True
-    link_lost_s: float = 1.0  # no telemetry this long: the link counts as lost
-
-    def __post_init__(self) -> None:
-        _check_url(self.url, self.allow_remote)
-        for key in ("connect_timeout_s", "health_timeout_s", "command_timeout_s",
-                    "takeoff_timeout_s", "start_tolerance_m", "start_timeout_s",
-                    "distance_sensor_timeout_s", "land_timeout_s", "setpoint_timeout_s",
-                    "link_lost_s"):
-            check_positive(key, getattr(self, key))
-            check_unit_limit(key, getattr(self, key))
-        for key, hi in (("setpoint_timeout_s", 5.0), ("link_lost_s", 30.0),
-                        ("distance_sensor_timeout_s", 5.0), ("start_tolerance_m", 10.0)):
-            check_range(key, getattr(self, key), None, hi, "a landing session's scale")
-        check_range("retries", self.retries, 0, 100)
-        check_range("command_retries", self.command_retries, 0, 10)
-        check_range("retry_delay_s", self.retry_delay_s, 0.0, 60.0)
-        check_range("setpoint_rate_hz", self.setpoint_rate_hz, 2.5, 200.0)
-        check_choice("start", self.start, ("auto", "takeoff", "attach"))
-        check_choice("landing_target", self.landing_target, ("mavlink", "none"))
-        check_choice("altitude_source", self.altitude_source,
-                     ("distance_sensor", "local_position"))
-
-
-def _check_url(url: str, allow_remote: bool) -> None:
-    scheme, sep, rest = url.partition("://")
-    if not sep or scheme not in ("udpin", "udpout", "tcpin", "tcpout", "serial"):
-        raise ConfigError("url", f"got {url!r}; expected udpin://H:P, udpout://H:P, "
-                          "tcpin://H:P, tcpout://H:P or serial:///dev/X:BAUD")
-    if scheme != "serial":
-        host = rest.rsplit(":", 1)[0]
-        if not allow_remote and host not in LOOPBACK_HOSTS:
-            raise ConfigError("url", f"host {host!r} is not loopback; set allow_remote = true")
-
-
-class MavsdkLink:
+class MavsdkLink(MavsdkCalls):
     """``Link`` to a PX4-like autopilot through MAVSDK 4.x (see the module docstring)."""
 
     name = "mavsdk"
@@ -130,23 +81,19 @@ class MavsdkLink:
         """``tick_hz`` and ``seed`` come with the daemon's common link constructor; a hardware
         link needs neither (its stream rate is its own config's)."""
         del tick_hz, seed
-        self.cfg = cfg
-        self.clock = clock
+        super().__init__(cfg, MavsdkTelemetry(
+            clock, altitude_source=cfg.altitude_source,
+            distance_sensor_timeout_s=cfg.distance_sensor_timeout_s))
         self._mavsdk: Any = None
         self._system: Any = None
         self._p: dict[str, Any] = {}  # plugins: telemetry, action, offboard, direct
-        self._s: dict[str, Any] = {}  # their blocking counterparts: action, offboard
         self._setpoint: VelocityCommand = HOLD
         self._streaming = False
-        self.tel = MavsdkTelemetry(clock, altitude_source=cfg.altitude_source,
-                                   distance_sensor_timeout_s=cfg.distance_sensor_timeout_s)
         self._t_setpoint = -math.inf  # link clock of the newest send()
         self.sent_setpoints = 0
         self.failed_setpoints = 0
         self.stale_setpoints = 0
-        self.retried_commands = 0
         self.holds_skipped = 0
-        self.abandoned_calls = 0  # MAVSDK calls that never returned (dead link)
 
     # -- connection ---------------------------------------------------------------------
     async def connect(self) -> None:
@@ -180,21 +127,26 @@ class MavsdkLink:
         self._make_plugins()
         try:
             await self._wait_healthy()
+            if self.cfg.failsafe_check == "on":
+                await self._check_failsafe()
         except LinkError:
             self._destroy()  # the daemon does not close() a link whose connect() failed
             raise
 
     def _make_plugins(self) -> None:
         from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.events import EventsAsync
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         s = self._system
         self._p = {"telemetry": TelemetryAsync(s), "action": ActionAsync(s),
-                   "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s)}
+                   "offboard": OffboardAsync(s), "direct": MavlinkDirectAsync(s),
+                   "param": ParamAsync(s), "events": EventsAsync(s)}
         # The blocking plugins under MAVSDK 4.1's asyncio wrappers, for _call (commands).
-        self._s = {k: self._p[k]._plugin for k in ("action", "offboard")}
+        self._s = {k: self._p[k]._plugin for k in ("action", "offboard", "param", "events")}
 
     async def _wait_healthy(self) -> None:
         tel = self._p["telemetry"]
@@ -233,6 +185,8 @@ class MavsdkLink:
             (tel.subscribe_armed, st.on_armed),
             (tel.subscribe_landed_state, st.on_landed_state),
             (tel.subscribe_flight_mode, st.on_flight_mode),
+            (tel.subscribe_status_text, st.on_status_text),
+            (self._p["events"].subscribe_events, st.on_event),
         ]
         if self.cfg.landing_target == "mavlink":
             direct = self._p["direct"]
@@ -284,10 +238,6 @@ class MavsdkLink:
     def in_air(self) -> bool:
         return self.tel.in_air
 
-    @property
-    def flight_mode(self) -> str:
-        return self.tel.flight_mode
-
     async def start_episode(self, start: StartPose | None) -> None:
         st = self.tel
         await self._wait_for(lambda: st.t_pos is not None and st.landed_state != 0
@@ -313,11 +263,19 @@ class MavsdkLink:
             await self._command(lambda: act.set_takeoff_altitude(start.altitude_m),
                                 "set_takeoff_alt")
         target_m = await self._call(act.get_takeoff_altitude, "get_takeoff_altitude")
-        await self._command(act.arm, "arm")
+        await self._arm()
         await self._call(act.takeoff, "takeoff")
-        await self._wait_for(lambda: self.in_air
-                             and -self.tel.pos[2] >= target_m - 0.15,
-                             self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
+        seen = {"TAKEOFF": False}
+
+        def done() -> bool:
+            """Altitude above ground (range sensor when fresh; PX4's local z drifts by tens
+            of cm between flights), or PX4 done: TAKEOFF seen, then HOLD."""
+            seen["TAKEOFF"] = seen["TAKEOFF"] or self.flight_mode == "TAKEOFF"
+            v = self.tel.vehicle()
+            high = v is not None and v.altitude_m >= target_m - 0.15
+            return self.in_air and (high or (seen["TAKEOFF"] and self.flight_mode == "HOLD"))
+
+        await self._wait_for(done, self.cfg.takeoff_timeout_s, "take-off did not reach altitude")
 
     async def _enter_offboard(self) -> None:
         from mavsdk.asyncio.plugins.offboard import VelocityBodyYawspeed
@@ -356,20 +314,75 @@ class MavsdkLink:
         zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
         await self._call(lambda: off.set_velocity_body(zero), "zero setpoint")
 
+    @property
+    def episode_done(self) -> bool:
+        """The episode is over: on the ground, or armed and below ``land_below_m``."""
+        if self.tel.on_ground:
+            return True
+        v = self.tel.vehicle()
+        return bool(self.cfg.land_below_m > 0 and v is not None and self.tel.armed
+                    and v.altitude_m <= self.cfg.land_below_m)
+
     async def end_episode(self) -> LandingOutcome | None:
-        """Land (if airborne), wait for the ground, disarm. The link cannot see the pad
-        truth, so the outcome is None (the SITL endpoint reports it)."""
+        """LAND (if airborne), wait for PX4's landed state, then its own disarm (or
+        disarm). Every wait is bounded; a landing that does not finish in
+        ``land_timeout_s`` takes ``on_land_timeout`` and raises LinkError. The link cannot
+        see the pad truth, so the outcome is None."""
         self._streaming = False
         act = self._s["action"]
         if self.in_air:
             await self._command(act.land, "land")
-            await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
-                                 "did not land")
+            try:
+                await self._wait_for(lambda: self.tel.on_ground, self.cfg.land_timeout_s,
+                                     "PX4 reported no landing")
+            except LinkError as exc:
+                await self._after_land_timeout(str(exc))
+                raise
         if self.cfg.disarm_at_end and self.tel.armed:
-            await self._command(act.disarm, "disarm")
-            await self._wait_for(lambda: not self.tel.armed, self.cfg.command_timeout_s,
-                                 "telemetry still armed after disarm")
+            try:  # PX4 disarms COM_DISARM_LAND after it detects the landing
+                await self._wait_for(lambda: not self.tel.armed, self.cfg.disarm_timeout_s,
+                                     "no auto-disarm")
+            except LinkError:
+                await self._command(act.disarm, "disarm")
+                await self._wait_for(lambda: not self.tel.armed, self.cfg.command_timeout_s,
+                                     "telemetry still armed after disarm")
         return None
+
+    async def _after_land_timeout(self, why: str) -> None:
+        action = self.cfg.on_land_timeout
+        log.warning("%s: %s; on_land_timeout = %r", self.name, why, action)
+        if action == "land":
+            return  # LAND stays engaged: PX4 lands and disarms by itself
+        act = self._s["action"]
+        try:
+            await self._call(act.hold if action == "hold" else act.disarm, action)
+        except LinkError as exc:
+            log.warning("%s: %s after the land timeout failed: %s", self.name, action, exc)
+
+    async def on_shutdown(self) -> str:
+        """The daemon is exiting (SIGINT/SIGTERM or a failure) with this link open: in the
+        air, ``on_shutdown`` (land or hold); armed on the ground, disarm. Logged; each call
+        bounded (``SHUTDOWN_CALL_S``) so the exit never hangs. Returns what was done."""
+        self._streaming = False
+        self._setpoint = HOLD
+        if not self._s or not self.tel.armed:
+            return "nothing (disarmed)"
+        t_pos = self.tel.t_pos
+        if t_pos is None or self.clock.now() - t_pos > self.cfg.link_lost_s:
+            log.warning("%s: exiting with the link lost; the vehicle's failsafe acts", self.name)
+            return "nothing (link lost)"
+        act = self._s["action"]
+        what = self.cfg.on_shutdown if self.in_air else "disarm"
+        log.warning("%s: exiting with the vehicle armed %s: %s", self.name,
+                    "in the air" if self.in_air else "on the ground", what)
+        fn = {"land": act.land, "hold": act.hold, "disarm": act.disarm}[what]
+        try:
+            await call_abandonable(fn, SHUTDOWN_CALL_S, f"mavsdk {what}")
+        except Exception as exc:  # logged; the exit goes on
+            log.error("%s: %s at exit failed: %r", self.name, what, exc)
+            return f"{what} failed"
+        log.warning("%s: %s accepted by the vehicle", self.name, what)
+        return what
 
     async def hold(self) -> None:
         """Stop offboard (PX4 falls back to Hold); if that fails, command Hold directly.
@@ -390,61 +403,6 @@ class MavsdkLink:
             if "no answer" in str(exc):
                 raise  # timed out: the link is dead, do not start another blocking call
             await self._call(self._s["action"].hold, "hold")
-
-    # -- helpers ------------------------------------------------------------------------
-    async def _bounded(self, aw: Awaitable[T], what: str) -> T:
-        from mavsdk.asyncio import MavsdkError
-
-        try:
-            async with asyncio.timeout(self.cfg.command_timeout_s):
-                return await aw
-        except TimeoutError:
-            raise LinkError(self.name, f"{what}: no answer within "
-                            f"{self.cfg.command_timeout_s} s") from None
-        except MavsdkError as exc:
-            raise LinkError(self.name, f"{what}: {exc}") from exc
-
-    async def _call(self, fn: Callable[[], T], what: str) -> T:
-        """One blocking MAVSDK call, bounded by ``command_timeout_s``, in a thread that is
-        abandoned (counted in ``abandoned_calls``) if it never returns
-        (:mod:`aerolearn.links.abandonable`: a dead link must not hang the exit)."""
-        from mavsdk.asyncio import MavsdkError
-
-        try:
-            return await call_abandonable(fn, self.cfg.command_timeout_s, f"mavsdk {what}")
-        except TimeoutError:
-            self.abandoned_calls += 1
-            raise LinkError(self.name, f"{what}: no answer within "
-                            f"{self.cfg.command_timeout_s} s") from None
-        except MavsdkError as exc:
-            raise LinkError(self.name, f"{what}: {exc}") from exc
-
-    async def _command(self, make: Callable[[], T], what: str) -> T:
-        """An idempotent command (arm, disarm, mode, parameter), sent again up to
-        ``command_retries`` times when MAVSDK timed out waiting for its ACK — on a lossy
-        radio all of MAVSDK's own resends can be lost. A denial is final."""
-        for _ in range(self.cfg.command_retries):
-            try:
-                return await self._call(make, what)
-            except LinkError as exc:
-                if not _mavsdk_timed_out(exc):
-                    raise
-                self.retried_commands += 1
-        return await self._call(make, what)
-
-    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        try:
-            async with asyncio.timeout(timeout_s):
-                while not cond():
-                    await asyncio.sleep(0.02)
-        except TimeoutError:
-            raise LinkError(self.name, f"{what} within {timeout_s} s") from None
-
-
-def _mavsdk_timed_out(exc: BaseException) -> bool:
-    """True if ``exc`` wraps a MAVSDK result TIMEOUT (no ACK after MAVSDK's resends)."""
-    result = getattr(exc.__cause__, "result", None)
-    return getattr(result, "name", "") == "TIMEOUT"
 
 
 async def _consume(gen: Callable[[], AsyncIterator[Any]], handler: Callable[[Any], None]) -> None:
