@@ -10,7 +10,7 @@ export MKL_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export PYGAME_HIDE_SUPPORT_PROMPT := 1
 
-.PHONY: setup run test lint bench clean
+.PHONY: setup run run-px4 test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -23,6 +23,12 @@ setup: $(STAMP)
 
 run: setup
 	$(VENV)/bin/aerolearn run --config configs/sitl.toml
+
+# The static-pad session on a real PX4 (SITL + SIH, ../shared/px4-sitl or $AEROLEARN_PX4_SITL):
+# PX4 on a free instance 1-9 and free ports, the pad camera, configs/px4-sih.toml, PX4 stopped.
+# `make run-px4 ARGS=--quick` for 2 demonstrations, 1 rollout, 1 intervention, few epochs.
+run-px4: setup
+	$(PY) tools/run_px4.py $(ARGS)
 
 test: setup
 	$(PY) -m pytest -q

@@ -39,7 +39,12 @@ def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
 
 async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool) -> int:
     """``aerolearn run``: the whole SITL session (or a hardware session) with live output."""
-    cfg = _configure(path, data_dir, seed)
+    return await run_session(_configure(path, data_dir, seed), fresh)
+
+
+async def run_session(cfg: AppConfig, fresh: bool = False) -> int:
+    """The session of ``cfg`` with live output; exit status (130: stopped by a signal).
+    Also what ``tools/run_px4.py`` runs, with the ports of the PX4 it started."""
     root = Path(cfg.run.data_dir)
     if fresh and root.exists():
         shutil.rmtree(root)

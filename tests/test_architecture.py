@@ -44,6 +44,9 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.gamepads.sim_pilot": (CORE, "aerolearn.gamepads", *SITL_ALL),  # sim backend
     "aerolearn.links": (CORE, "aerolearn.control"),
     "aerolearn.links.sim_link": (CORE, *SITL_ALL),  # sim backend
+    # a real link + the simulated world's truth from the pad camera's channel (SITL only)
+    "aerolearn.links.truth_link": (CORE, "aerolearn.links", "sitl.endpoints.sih_channel",
+                                   "sitl.state"),
     "aerolearn.daemon": AEROLEARN_LOW,
     # the composition root and its settings build the simulated pilot when configured
     "aerolearn.daemon.app": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT),

@@ -46,11 +46,28 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
     from sitl.pilot import SimulatedPilot
 
     sim = getattr(link, "sim", None)
-    if sim is None:
-        raise ConfigError("gamepad.type", "'sim_pilot' needs the in-process simulator "
-                          "(link.type = 'sim'); use 'pygame' with a real link", source=cfg.source)
+    truth = sim.truth if sim is not None else getattr(link, "truth", None)
+    if truth is None:
+        raise ConfigError("gamepad.type", "'sim_pilot' needs a simulated world to watch: the "
+                          "in-process simulator (link.type = 'sim') or the pad camera beside a "
+                          "real link ([truth] source = 'pad_camera'); use 'pygame' otherwise",
+                          source=cfg.source)
     pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
-    return make_gamepad(cfg.gamepad, pilot=pilot, truth=sim.truth)
+    return make_gamepad(cfg.gamepad, pilot=pilot, truth=truth)
+
+
+def _link_for(cfg: AppConfig, clock: Clock) -> Any:
+    """The configured link; beside a real one, wrapped with the pad camera's truth."""
+    _, link_cls = cfg.link_classes()
+    link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
+    if cfg.truth.source == "pad_camera":
+        if cfg.link_type == "sim":
+            raise ConfigError("truth.source", "'pad_camera' is for a real link; the 'sim' "
+                              "link has its own truth", source=cfg.source)
+        from aerolearn.links.truth_link import PadTruthLink
+
+        link = PadTruthLink(link, cfg.truth, clock)
+    return link
 
 
 @asynccontextmanager
@@ -68,9 +85,7 @@ async def open_daemon(
     root = Path(data_dir or cfg.run.data_dir)
     root.mkdir(parents=True, exist_ok=True)
     clock = _clock_for(cfg)
-    link_cfg_cls, link_cls = cfg.link_classes()
-    del link_cfg_cls
-    link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
+    link = _link_for(cfg, clock)
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
     cues = cues if cues is not None else make_cue_sink(cfg.cues)
     recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,

@@ -32,6 +32,7 @@ from aerolearn.gamepads import GamepadConfig
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import PolicyConfig
 from aerolearn.learning.trainer import TrainerConfig
+from aerolearn.links.truth_link import TruthConfig
 from sitl.pilot import PilotConfig
 
 LINKS: dict[str, tuple[str, str]] = {
@@ -151,6 +152,7 @@ class AppConfig:
     journal: JournalConfig = field(default_factory=JournalConfig)
     pilot: PilotConfig = field(default_factory=PilotConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
+    truth: TruthConfig = field(default_factory=TruthConfig)  # the pad camera beside a real link
     source: str = ""
 
     def link_classes(self) -> tuple[Any, Any]:

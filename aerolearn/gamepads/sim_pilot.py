@@ -1,10 +1,12 @@
 """Gamepad backend driven by the simulated pilot (``sitl.pilot``) — for the SITL only.
 
-The pilot watches the simulator's ground truth (as a person watches the vehicle) and the
-cue the daemon shows, and moves sticks and the trigger like a person would. The session
-switches its mode per episode: ``demonstrate`` (fly the whole landing, trigger held),
-``supervise`` (watch, intervene when cued or when the vehicle heads off) or ``off`` (hands
-off the sticks: pure policy rollouts for measurement).
+The pilot watches the simulated world's ground truth (as a person watches the vehicle) —
+the in-process simulator's, or the pad camera's beside a real autopilot (PX4 SIH,
+:mod:`aerolearn.links.truth_link`) — and the cue the daemon shows, and moves sticks and
+the trigger like a person would. The session switches its mode per episode: ``demonstrate``
+(fly the whole landing, trigger held), ``supervise`` (watch, intervene when cued or when
+the vehicle heads off) or ``off`` (hands off the sticks: pure policy rollouts). With no
+fresh truth (the pad camera silent) the pad reads as disconnected and the arbiter holds.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ class SimPilotGamepad:
         cfg: object = None,
         *,
         pilot: SimulatedPilot,
-        truth: Callable[[], TruthState],
+        truth: Callable[[], TruthState | None],
         cue: Callable[[], CueState] = CueState,
     ) -> None:
         self.pilot = pilot
@@ -54,7 +56,10 @@ class SimPilotGamepad:
     def read(self, now_s: float) -> GamepadState:
         if self.mode == "off":
             return GamepadState(t_s=now_s)
-        return replace(self.pilot.update(self._truth(), self._cue()), t_s=now_s)
+        truth = self._truth()
+        if truth is None:  # the world is out of sight (no fresh truth): hands off, like a
+            return GamepadState(t_s=now_s, connected=False)  # lost pad (the arbiter holds)
+        return replace(self.pilot.update(truth, self._cue()), t_s=now_s)
 
     def close(self) -> None:
         return None

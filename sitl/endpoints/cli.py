@@ -4,9 +4,12 @@
         [--seed 0] [--start N,E,ALT[,YAW_DEG]] [--pad-speed 0.25] [--speed-factor 1]
     aerolearn sitl rosflight [--board 127.0.0.1:14525] [--companion 127.0.0.1:14520] \\
         [--mocap udpout:127.0.0.1:14530] [...same episode options]
+    aerolearn sitl camera [--truth ...] [--target ...] [--control ...]  (sitl.endpoints.sih_camera)
 
 The PX4-like vehicle serves MAVSDK on ``--mavlink`` and a ground station (MAVProxy, QGC)
-on ``--gcs`` (``--gcs none`` to disable). Runs until SIGINT/SIGTERM (or ``--duration``
+on ``--gcs`` (``--gcs none`` to disable); ``--truth udpout:127.0.0.1:19410`` also streams
+its ground truth as PX4 SIH does (HIL_STATE_QUATERNION, 25 Hz) for the pad camera. Runs
+until SIGINT/SIGTERM (or ``--duration``
 seconds of wall time), then prints the landing outcomes. Bad options exit with status 2
 and one line naming the option.
 """
@@ -26,6 +29,7 @@ from aerolearn.core.types import StartPose
 
 EXIT_USAGE = 2
 _OPTION_OF_KEY = {"mavlink_url": "--mavlink", "gcs_url": "--gcs", "board_bind": "--board",
+                  "truth_url": "--truth",
                   "companion_addr": "--companion", "mocap_url": "--mocap",
                   "speed_factor": "--speed-factor"}
 
@@ -39,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--board", default="127.0.0.1:14525", help="ROSflight board bind HOST:PORT")
     p.add_argument("--companion", default="127.0.0.1:14520", help="ROSflight companion HOST:PORT")
     p.add_argument("--mocap", default="udpout:127.0.0.1:14530", help="mocap feed URL or none")
+    p.add_argument("--truth", default="none",
+                   help="px4: SIH-like truth port URL (udpout:...) for the pad camera, or none")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start", default="0,-2,1.5,0", help="N,E,ALT[,YAW_DEG] in metres/degrees")
     p.add_argument("--start-mode", choices=("air", "ground"), default="air",
@@ -95,30 +101,49 @@ def build(args: argparse.Namespace) -> Any:
     return MavlinkVehicle(cfg, sim, seed=args.seed, start=start, pad=pad)
 
 
-async def serve(vehicle: Any, duration_s: float = 0.0) -> None:
-    """Run ``vehicle`` until SIGINT/SIGTERM or ``duration_s`` (0 = no limit)."""
+def build_truth_port(args: argparse.Namespace, vehicle: Any) -> Any:
+    """The SIH-like truth port of the px4 vehicle, if ``--truth`` asks for one."""
+    if args.truth in ("", "none"):
+        return None
+    if args.vehicle != "px4":
+        raise ConfigError("--truth", "only the px4 vehicle has a truth port")
+    from sitl.endpoints.truth_port import TruthPort
+
+    return TruthPort(vehicle, args.truth, system_id=vehicle.cfg.system_id,
+                     allow_remote=args.allow_remote)
+
+
+async def serve(vehicle: Any, duration_s: float = 0.0, *extra: Any) -> None:
+    """Run ``vehicle`` (and ``extra`` endpoints) until SIGINT/SIGTERM or ``duration_s``."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
         async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(vehicle.run(), name="sitl-vehicle")
+            tasks = [tg.create_task(v.run(), name="sitl-vehicle") for v in (vehicle, *extra)]
             try:
                 async with asyncio.timeout(duration_s if duration_s > 0 else None):
                     await stop.wait()
             except TimeoutError:
                 pass
-            task.cancel()
+            for task in tasks:
+                task.cancel()
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["camera"]:
+        from sitl.endpoints.sih_camera import main as camera_main
+
+        return camera_main(argv[1:])
+    args = _parser().parse_args(argv)
     try:
         vehicle = build(args)
+        truth = build_truth_port(args, vehicle)
     except ConfigError as exc:
         option = _OPTION_OF_KEY.get(exc.key.split(".")[0], exc.key)
         print(f"aerolearn sitl: [{option}] {exc.detail}", file=sys.stderr)
@@ -131,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"aerolearn sitl: {args.vehicle} vehicle on {where}, "
           f"speed factor {args.speed_factor}", flush=True)
     try:
-        asyncio.run(serve(vehicle, args.duration))
+        asyncio.run(serve(vehicle, args.duration, *([truth] if truth else [])))
     except AerolearnError as exc:
         print(f"aerolearn sitl: {exc}", file=sys.stderr)
         return EXIT_USAGE

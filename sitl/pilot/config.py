@@ -59,6 +59,13 @@ class PilotConfig:
     final_radius_m: float = 0.1
     final_resume_radius_m: float = 0.06
     commit_height_m: float = 0.2
+    # a person trims out a steady drift (a flight stack whose velocity estimate wanders, as
+    # PX4's EKF does in SIH: 0.2-0.3 m/s at zero command): integral of the perceived offset
+    # within ``integral_radius_m`` of the pad, at most ``integral_limit_mps``. 0 = off (the
+    # in-process SITL flies the velocity it is given and needs no trim).
+    position_integral_1_s2: float = 0.0
+    integral_limit_mps: float = 0.4
+    integral_radius_m: float = 1.0
     yaw_gain_1_s: float = 0.5
     yaw_deadband_rad: float = 0.05
     max_yaw_rate_rad_s: float = 0.3

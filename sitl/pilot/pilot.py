@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -152,6 +153,7 @@ class SimulatedPilot:
         self._yaw_ref: float | None = None
         self._sup = SupervisorState()
         self._last_t: float | None = None
+        self._integ = (0.0, 0.0)  # drift trim, heading frame (m/s)
         self._durations: list[float] = []
         self.takeover_reasons: list[str] = []
 
@@ -187,9 +189,23 @@ class SimulatedPilot:
         target = (0.0, 0.0, 0.0, 0.0)
         if human:
             cmd, self._phase = landing_command(view, self._phase, self._yaw_ref, self.cfg)
-            target = command_to_sticks(cmd, self.shape)
+            target = command_to_sticks(self._trim(cmd, view, dt), self.shape)
+        else:
+            self._integ = (0.0, 0.0)
         f, r, u, y = self._move_sticks(target, dt, human)
         return GamepadState(t_s=truth.t_s, forward=f, right=r, up=u, yaw=y, trigger=human)
+
+    def _trim(self, cmd: VelocityCommand, view: PilotView, dt: float) -> VelocityCommand:
+        """Add the drift trim (``position_integral_1_s2``; off at 0) near the pad."""
+        c = self.cfg
+        if c.position_integral_1_s2 <= 0.0:
+            return cmd
+        if view.distance_m < c.integral_radius_m:
+            lim, k = c.integral_limit_mps, c.position_integral_1_s2 * dt
+            self._integ = (max(-lim, min(lim, self._integ[0] + k * view.rel_fwd_m)),
+                           max(-lim, min(lim, self._integ[1] + k * view.rel_right_m)))
+        return replace(cmd, forward_mps=cmd.forward_mps + self._integ[0],
+                       right_mps=cmd.right_mps + self._integ[1])
 
     def _perceive(self, truth: TruthState, dt: float) -> PilotView:
         self._seen.append(truth)
