@@ -14,8 +14,8 @@ SITL session, through the same duck-typed hooks the daemon already asks every li
   camera's touchdown from truth when it saw one, else whatever the real link returns;
 * ``episode_done`` — with ``end_on_touchdown`` the episode ends at the truth touchdown
   (what SimLink does; PX4's land detector does not report ON_GROUND under offboard
-  velocity control near the ground), otherwise the real link's own signal (or None: the
-  daemon then watches the landed flag).
+  velocity control near the ground) or on the landed flag, not at the real link's own
+  earlier end; otherwise the real link's own signal.
 
 Everything else is the wrapped link's (``__getattr__``), so link-specific hooks keep working.
 """
@@ -142,8 +142,12 @@ class PadTruthLink:
 
     @property
     def episode_done(self) -> bool | None:
-        if self.cfg.end_on_touchdown and self._flying and self.client.outcome is not None:
-            return True
+        """With ``end_on_touchdown``: True at the truth touchdown, else None (the daemon then
+        ends on the flight stack's landed state) — the wrapped link's own earlier end (a
+        LAND handed over below some height) would take the touchdown out of the pilot's or
+        the policy's hands. Without it: the wrapped link's signal."""
+        if self.cfg.end_on_touchdown:
+            return True if self._flying and self.client.outcome is not None else None
         inner = getattr(self.inner, "episode_done", None)
         return None if inner is None else bool(inner)
 

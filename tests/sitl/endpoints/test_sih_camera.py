@@ -23,6 +23,8 @@ from aerolearn.links.mavlink_target import (
     MavlinkTargetConfig,
     MavlinkTargetSource,
     VehiclePose,
+    body_frd_to_heading,
+    heading_to_body_frd,
 )
 from aerolearn.links.mavsdk_link import MavsdkLink, MavsdkLinkConfig
 from sitl.endpoints.cli import main as sitl_main
@@ -203,3 +205,66 @@ async def test_local_ned_frames_reach_a_target_source(
     rms = math.sqrt(statistics.fmean(r * r for r in residuals))
     assert 0.6 < rms < 1.6, rms
     assert src.rejected_frame == 0 and src.foreign == 0
+
+
+# -- the component against real PX4 SIH -----------------------------------------------------
+
+async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_model(
+        request: Any, run_vehicle: Any, run_link: Any, wait: Any, report: Any) -> None:
+    """Real PX4 (SIH): take off, fly to a start, hover; every LANDING_TARGET the MAVSDK
+    link turns into a pad estimate is compared with SIH's truth at the frame's capture
+    time (reception − the camera's latency), in units of the camera model's σ. The link
+    levels the body-frame vector with PX4's roll/pitch estimate, which is off SIH's by
+    about a degree (≈ 4 cm at 2 m: reported, not asserted); the assertion takes that
+    levelling back and redoes it with the truth attitude, so it checks the camera and
+    the wire, not PX4's EKF."""
+    try:
+        start_px4 = request.getfixturevalue("px4_sih")  # tests/conftest.py: real PX4 SIH
+    except pytest.FixtureLookupError:
+        pytest.skip("needs the px4_sih fixture (tests/conftest.py) that starts PX4 SIH")
+    sih = start_px4(COM_OBL_RC_ACT=4)
+    cam = PadCamera(PadCameraConfig(
+        truth_url=f"udpin:127.0.0.1:{sih.truth_port}",
+        target_url=f"udpout:127.0.0.1:{sih.offboard_port}", control_url="",
+        system_id=sih.sysid, seed=6))
+    link = MavsdkLink(MavsdkLinkConfig(url=sih.url, health_timeout_s=30.0,
+                                       takeoff_timeout_s=40.0, start_timeout_s=40.0),
+                      RealClock())
+    history: list[tuple[float, Any]] = []
+    residuals: list[float] = []
+    raw: list[float] = []
+    lat = cam.cfg.sensors.target_latency_s
+    async with run_vehicle(cam), run_link(link):
+        await wait(lambda: cam.latest_truth() is not None, 10.0, "SIH truth")
+        await link.start_episode(StartPose(0.9, -0.6, 2.0, 0.6))
+        seen = link.latest_target()
+        try:
+            async with asyncio.timeout(60.0):
+                while len(residuals) < 3 * 80:
+                    await asyncio.sleep(0.005)
+                    now, truth = cam.now(), cam.latest_truth()
+                    assert truth is not None
+                    history.append((now, truth))
+                    tgt = link.latest_target()
+                    if tgt is None or tgt is seen or history[0][0] > now - lat - 0.01:
+                        continue
+                    seen = tgt
+                    t_cap = now - lat - 0.003  # polling: on average half a 5 ms period late
+                    ref = min(history, key=lambda h: abs(h[0] - t_cap))[1]
+                    roll, pitch, _ = euler(ref.quat_wxyz)
+                    body = heading_to_body_frd(tgt.pad_rel_heading_m, *link.tel.att[:2])
+                    levelled = body_frd_to_heading(body, roll, pitch)
+                    residuals += normalised(levelled, ref.pad_rel_heading_m, cam.cfg.sensors)
+                    raw += normalised(tgt.pad_rel_heading_m, ref.pad_rel_heading_m,
+                                      cam.cfg.sensors)
+        finally:
+            await link.end_episode()
+    rms = math.sqrt(statistics.fmean(r * r for r in residuals))
+    bias = [statistics.fmean(residuals[i::3]) for i in range(3)]
+    assert 0.6 < rms < 1.6, rms
+    assert all(abs(b) < 0.5 for b in bias), bias
+    report("pad camera on PX4 SIH: residual RMS / model sigma", rms)
+    report("pad camera on PX4 SIH: as levelled by PX4's attitude, RMS / sigma",
+           math.sqrt(statistics.fmean(r * r for r in raw)))
+    report("pad camera on PX4 SIH: forward bias from PX4's pitch / sigma",
+           statistics.fmean(raw[0::3]))

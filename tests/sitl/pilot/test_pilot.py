@@ -10,7 +10,7 @@ import pytest
 
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import CueState, LandingOutcome, VelocityCommand
-from aerolearn.gamepads.mapping import StickShape
+from aerolearn.gamepads.mapping import StickShape, command_to_sticks
 from sitl.pilot.pilot import (
     PilotConfig,
     PilotView,
@@ -208,6 +208,30 @@ def test_pilot_is_seeded_and_always_holds_the_trigger_when_demonstrating() -> No
 
     assert fly(5) == fly(5)
     assert fly(5) != fly(6)
+
+
+def test_drift_trim_builds_up_near_the_pad_and_is_off_by_default() -> None:
+    """A vehicle held 0.3 m behind the pad (a flight stack drifting against the command):
+    without trim the forward stick settles at the proportional value; with trim it keeps
+    growing, up to the trim limit, and the trim clears when the hand lets go."""
+    def forward_sticks(cfg: PilotConfig) -> list[float]:
+        p = SimulatedPilot(cfg, SHAPE, seed=0)
+        p.reset(0, "demonstrate")
+        return [p.update(truth(i * 0.02, veh_ne=(-0.3, 0.0), alt=0.4)).forward
+                for i in range(500)]
+
+    plain = forward_sticks(QUIET)
+    trim = dataclasses.replace(QUIET, position_integral_1_s2=0.3, integral_limit_mps=0.2)
+    trimmed = forward_sticks(trim)
+    assert abs(plain[-1] - plain[250]) < 0.01 and plain[-1] > 0.1
+    assert trimmed[250] > plain[250] + 0.05 and trimmed[-1] > trimmed[250]
+    full = command_to_sticks(VelocityCommand(0.8 * 0.3 + 0.2, 0.0, 0.0, 0.0), SHAPE)[0]
+    assert trimmed[-1] <= full + 0.01  # the trim stops at its limit
+    far = SimulatedPilot(trim, SHAPE, seed=0)
+    far.reset(0, "demonstrate")
+    for i in range(300):  # 1.5 m out, outside integral_radius_m: no trim
+        far.update(truth(i * 0.02, veh_ne=(-1.5, 0.0), alt=1.0))
+    assert far._integ == (0.0, 0.0)
 
 
 # ---- against the real Simulator ----------------------------------------------------------
