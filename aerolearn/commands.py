@@ -47,16 +47,20 @@ def _data_dir_key(data_dir: str | None) -> str:
 
 async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool) -> int:
     """``aerolearn run``: the whole SITL session (or a hardware session) with live output."""
-    return await run_session(_configure(path, data_dir, seed), fresh)
+    return await run_session(_configure(path, data_dir, seed), fresh,
+                             data_dir_flag=data_dir is not None)
 
 
-async def run_session(cfg: AppConfig, fresh: bool = False) -> int:
+async def run_session(cfg: AppConfig, fresh: bool = False, *, data_dir_flag: bool = False
+                      ) -> int:
     """The session of ``cfg`` with live output; exit status (130: stopped by a signal).
-    Also what ``tools/run_px4.py`` runs, with the ports of the PX4 it started."""
+    Also what ``tools/run_px4.py`` runs, with the ports of the PX4 it started.
+    ``data_dir_flag``: the data dir came from ``--data-dir`` (errors name the flag)."""
     root = Path(cfg.run.data_dir)
     if fresh and root.exists():
         shutil.rmtree(root)
-    key, source = _data_dir_key(data_dir), "" if data_dir is not None else cfg.source
+    key = "--data-dir" if data_dir_flag else "run.data_dir"
+    source = "" if data_dir_flag else cfg.source
     for folder in (root, root / "dataset", root / "policies"):
         if folder == root or folder.is_dir():
             check_writable_dir(key, folder, source)
