@@ -95,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AerolearnError as exc:
         return print_error("aerolearn", exc)
     except OSError as exc:  # the environment (permissions, read-only disk), not a bug
-        log.debug("OS error", exc_info=True)
+        log.info("OS error", exc_info=True)  # -v shows where
         where = f"{exc.filename}: " if exc.filename else ""
         return print_error("aerolearn", f"{where}{exc.strerror or exc}")
     except KeyboardInterrupt:

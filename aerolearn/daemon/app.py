@@ -81,7 +81,10 @@ async def open_daemon(
     del link_cfg_cls
     link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
-    cues = cues if cues is not None else make_cue_sink(cfg.cues)
+    try:
+        cues = cues if cues is not None else make_cue_sink(cfg.cues)
+    except ConfigError as exc:  # e.g. no GPIO pin library: say which file chose gpiozero
+        raise ConfigError(exc.key, exc.detail, source=exc.source or cfg.source) from None
     try:
         recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
                                  fps=cfg.run.tick_hz, state_names=cfg.features.input_names)

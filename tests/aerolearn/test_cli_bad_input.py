@@ -159,16 +159,16 @@ def test_bad_input_is_one_line_exit_2(name: str, tmp_path: Path, capsys: pytest.
         assert not (tmp_path / "pol").exists()  # no new version, not even the folder
 
 
-def test_gpiozero_without_a_pin_library(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    from gpiozero import Device
-
-    monkeypatch.delenv("GPIOZERO_PIN_FACTORY", raising=False)
-    monkeypatch.setattr(Device, "pin_factory", None)  # as in a fresh process on a laptop
+def test_gpiozero_without_a_pin_library(tmp_path: Path) -> None:
+    """A fresh process on a machine without GPIO (gpiozero's pin factory is process-global,
+    and its fallback chain warns on stderr): still one line saying how to fix it."""
     (tmp_path / "c.toml").write_text('[cues]\ntype = "gpiozero"\n')
-    rc = main(_fill(RUN, tmp_path))
-    assert_one_line(rc, capsys.readouterr().err,
-                    ["[cues.type]", "lgpio", "GPIOZERO_PIN_FACTORY=mock"])
+    env = {k: v for k, v in os.environ.items() if k != "GPIOZERO_PIN_FACTORY"}
+    proc = subprocess.run([sys.executable, "-m", "aerolearn.cli", *_fill(RUN, tmp_path)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env={**env, "PYTHONPATH": str(ROOT)})
+    assert_one_line(proc.returncode, proc.stderr,
+                    [f"{tmp_path}/c.toml: [cues.type]", "lgpio", "GPIOZERO_PIN_FACTORY=mock"])
 
 
 def test_plot_refuses_a_folder_without_datasets(tmp_path: Path,
