@@ -1,4 +1,11 @@
-"""SITL ROSflight board (MAVLink 1, ROSflight dialect) plus the lab's mocap feed, over UDP.
+"""SITL ROSflight board (MAVLink 1, ROSflight 1.x or 2.x dialect) plus a mocap feed, over UDP.
+
+``dialect`` picks the firmware generation it speaks: "1" (OFFBOARD_CONTROL x, y, z, F) or
+"2" (``u[10]`` with ignore bits; ROSFLIGHT_STATUS.rc_override uint16), as rf_sil does. Either
+way it answers PARAM_REQUEST_READ / PARAM_SET for a few parameters and multiplies every
+offboard throttle by RC_MAX_THR (1.0 in the 1.x board, the firmware's 0.7 in the 2.x one),
+clips its range to ``range_min_m``..``range_max_m`` (rf_sil's sonar: 0.25-8 m) and, like the
+firmware, sends STATUSTEXT only after it has heard a companion HEARTBEAT.
 
 The board, like the firmware SIL: bound to 127.0.0.1:14525, sending to 127.0.0.1:14520;
 system id 1, component 250, HEARTBEAT with autopilot 0. It streams ATTITUDE_QUATERNION and
@@ -72,6 +79,13 @@ class RosflightVehicleConfig:
     range_min_m: float = 0.05
     range_max_m: float = 8.0
     disarm_after_land_s: float = 2.0
+    dialect: str = "1"
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The board's parameters (name → value) at boot."""
+        return {"RC_MAX_THR": 0.7 if self.dialect == "2" else 1.0, "OFFBOARD_TIMEOUT":
+                round(self.offboard_timeout_s * 1000), "PRIMARY_MIXER": 2, "FAILSAFE_THR": 0.3}
 
     def __post_init__(self) -> None:
         parse_host_port(self.board_bind, "board_bind", self.allow_remote)
@@ -91,6 +105,8 @@ class RosflightVehicleConfig:
             check_range(key, getattr(self, key), 1.0, 500.0)
         check_range("range_min_m", self.range_min_m, 0.0, self.range_max_m)
         check_range("disarm_after_land_s", self.disarm_after_land_s, 0.0, 60.0)
+        if self.dialect not in ("1", "2"):
+            raise ConfigError("dialect", "must be \"1\" or \"2\"", value=self.dialect)
 
 
 @dataclass(slots=True)
@@ -115,7 +131,9 @@ class RosflightVehicle:
         from pymavlink.dialects.v20 import common as mavlink2
 
         self.cfg, self.sim = cfg, sim
-        self.d = load_dialect()
+        self.d = load_dialect(cfg.dialect)
+        self.params = dict(cfg.params)
+        self.heard_companion = False
         self.m2 = mavlink2
         self.counters = BoardCounters()
         self.events: list[VehicleEvent] = []
@@ -223,11 +241,30 @@ class RosflightVehicle:
             self.counters.commands += 1
             ok = 1 if msg.command <= self.d.ROSFLIGHT_CMD_WRITE_PARAMS else 0
             self.board.send(self.d.MAVLink_rosflight_cmd_ack_message(msg.command, ok))
+        elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg)
+        elif kind == "HEARTBEAT" and not self.heard_companion:
+            self.heard_companion = True
+            self.board.send(self.d.MAVLink_statustext_message(6, b"companion heard"))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.board.send(self.d.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
 
+    def _on_param(self, msg: Any) -> None:
+        name = msg.param_id.split("\x00", 1)[0] if isinstance(msg.param_id, str) else ""
+        if name not in self.params:
+            return
+        if msg.get_type() == "PARAM_SET":
+            self.params[name] = msg.param_value
+        names = sorted(self.params)
+        self.board.send(self.d.MAVLink_param_value_message(
+            name.encode(), self.params[name], 9, len(names), names.index(name)))
+
     def _on_offboard(self, msg: Any) -> None:
-        ch = (msg.x, msg.y, msg.z, msg.F)
+        if self.cfg.dialect == "2":  # u[3..5] roll, pitch, yaw rate, u[2] throttle
+            ch = (msg.u[3], msg.u[4], msg.u[5], msg.u[2])
+            ignore = sum(1 << i for i, bit in enumerate((3, 4, 5, 2)) if msg.ignore >> bit & 1)
+        else:
+            ch, ignore = (msg.x, msg.y, msg.z, msg.F), msg.ignore
         if msg.mode not in (MODE_PASS_THROUGH, MODE_RATE, MODE_ANGLE):
             self.counters.rejected_mode += 1
             return
@@ -237,7 +274,8 @@ class RosflightVehicle:
         if msg.mode == MODE_PASS_THROUGH:
             self.counters.passthrough += 1
         self.counters.offboard += 1
-        self._cmd = (self.t_s, msg.mode, msg.ignore, ch)
+        ch = (ch[0], ch[1], ch[2], ch[3] * self.params["RC_MAX_THR"])
+        self._cmd = (self.t_s, msg.mode, ignore, ch)
 
     def _event(self, kind: str, detail: str = "") -> None:
         self.events.append(VehicleEvent(self.t_s, kind, detail))
@@ -268,14 +306,15 @@ class RosflightVehicle:
 
     def _send_range(self) -> None:
         c = self.cfg
-        rng = min(c.range_max_m, max(c.range_min_m, self.sim.vehicle_state().altitude_m))
+        rng = self.sim.vehicle_state().altitude_m  # as measured: the receiver checks the limits
         self.board.send(self.d.MAVLink_small_range_message(
             self.d.ROSFLIGHT_RANGE_LIDAR, rng, c.range_max_m, c.range_min_m))
 
     def _send_status(self) -> None:
         mode = self._cmd[1] if self._cmd is not None else MODE_ANGLE
+        rc = (0x3F if self.cfg.dialect == "2" else 1) if self.rc_control else 0
         self.board.send(self.d.MAVLink_rosflight_status_message(
-            int(self.armed), 0, int(self.rc_control), int(not self.rc_control), 0, mode, 0, 200))
+            int(self.armed), 0, rc, int(not self.rc_control), 0, mode, 0, 200))
 
     def _send_mocap(self) -> None:
         if self.mocap is None:

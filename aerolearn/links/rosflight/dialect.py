@@ -1,4 +1,11 @@
-"""The ROSflight MAVLink dialect as a Python module, generated from ``rosflight.xml``.
+"""The ROSflight MAVLink dialects as Python modules, generated from the XML beside this file.
+
+Two firmware generations are supported: **2.x** (``rosflight.xml``, the default; the
+firmware of ``../shared/rosflight-sil``) and **1.x** (``rosflight_v1.xml``). They share
+HEARTBEAT, ATTITUDE_QUATERNION, SMALL_IMU/BARO/RANGE, ROSFLIGHT_CMD(_ACK), PARAM_*,
+ROSFLIGHT_VERSION, TIMESYNC and STATUSTEXT, and differ in OFFBOARD_CONTROL (1.x: x, y, z, F;
+2.x: ``u[10]``) and ROSFLIGHT_STATUS (``rc_override`` uint8 vs uint16): so a board's
+ROSFLIGHT_STATUS passes the CRC of exactly one of them (:func:`detect_version`).
 
 pymavlink does not ship ROSflight's dialect, and generated code does not belong in the
 repository, so :func:`load_dialect` builds it on first use and caches it:
@@ -31,7 +38,10 @@ from types import ModuleType
 
 from aerolearn.core.errors import LinkError
 
-XML_PATH = Path(__file__).with_name("rosflight.xml")
+XML_PATHS = {"2": Path(__file__).with_name("rosflight.xml"),
+             "1": Path(__file__).with_name("rosflight_v1.xml")}
+XML_PATH = XML_PATHS["2"]
+VERSIONS = tuple(XML_PATHS)
 #: companion and board identities on a ROSflight link (the firmware's component id is 250)
 FIRMWARE_COMPONENT_ID = 250
 
@@ -64,8 +74,31 @@ def generate(xml_path: Path, out_py: Path, *, timeout_s: float = 120.0) -> None:
         os.replace(tmp_py, out_py)
 
 
+def load_dialect(version: str = "2") -> ModuleType:
+    """The generated dialect module of firmware ``version`` ("1" or "2")."""
+    if version not in XML_PATHS:
+        raise LinkError("rosflight", f"unknown ROSflight dialect {version!r} "
+                        f"(known: {', '.join(VERSIONS)})")
+    return load_dialect_file(XML_PATHS[version])
+
+
+def detect_version(data: bytes) -> str | None:
+    """The dialect whose CRC accepts a ROSFLIGHT_STATUS in ``data``, else None.
+
+    Messages common to both dialects decode under either, so only the status (sent at
+    10 Hz by every ROSflight firmware) tells the generations apart.
+    """
+    for version in VERSIONS:
+        mav = load_dialect(version).MAVLink(None, 255, 0)
+        mav.robust_parsing = True
+        msgs = mav.parse_buffer(data) or []
+        if any(m.get_type() == "ROSFLIGHT_STATUS" for m in msgs):
+            return version
+    return None
+
+
 @functools.lru_cache(maxsize=4)
-def load_dialect(xml_path: Path = XML_PATH) -> ModuleType:
+def load_dialect_file(xml_path: Path) -> ModuleType:
     """The generated dialect module for ``xml_path`` (generating it on a cold cache)."""
     digest = xml_digest(xml_path)
     out_py = cache_dir() / f"rosflight_{digest}.py"

@@ -56,10 +56,11 @@ async def linked(run_link: Any, bind: int, board: int, mocap: int, hover_throttl
 def test_dialect_is_generated_once_into_the_cache(tmp_path: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    out = tmp_path / "aerolearn" / f"rosflight_{dialect.xml_digest()}.py"
-    dialect.generate(dialect.XML_PATH, out)
+    v1 = dialect.XML_PATHS["1"]
+    out = tmp_path / "aerolearn" / f"rosflight_{dialect.xml_digest(v1)}.py"
+    dialect.generate(v1, out)
     assert out.exists()
-    d = dialect.load_dialect()  # (cached per process; same XML -> same module contents)
+    d = dialect.load_dialect("1")  # (cached per process; same XML -> same module contents)
     assert d.MAVLINK_MSG_ID_OFFBOARD_CONTROL == 180
     assert d.MAVLink_offboard_control_message.crc_extra == 93  # the firmware's CRC_EXTRA
     assert d.MAVLink_rosflight_status_message.crc_extra == 183
@@ -107,7 +108,7 @@ class Companion:
     """A raw dialect client standing in for rosflight_io."""
 
     def __init__(self, port: int, board_port: int, sysid: int = 1) -> None:
-        self.d = dialect.load_dialect()
+        self.d = dialect.load_dialect("1")
         self.msgs: list[Any] = []
         self.ep = UdpMavlink(self.d.MAVLink(None, sysid, 240),
                              parse_udp_url(f"udpin:127.0.0.1:{port}"), self.msgs.append,
