@@ -61,6 +61,12 @@ def _parser() -> argparse.ArgumentParser:
 
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
     plot.add_argument("dir")
+    rf = sub.add_parser("rosflight", help="'setup': set a ROSflight board's session parameters, "
+                        "calibrate accel/baro, write (README: ROSflight board setup)")
+    rf.add_argument("what", choices=["setup"])
+    rf.add_argument("--config", default="configs/rosflight.toml")
+    rf.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    rf.add_argument("--no-calibrate", action="store_true")
     return p
 
 
@@ -118,6 +124,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from aerolearn.experiments.plots import cmd_plot
 
         return cmd_plot(args.dir)
+    if args.cmd == "rosflight":
+        from aerolearn.links.rosflight.setup import cmd_setup
+
+        return cmd_setup(args.config, args.set, calibrate=not args.no_calibrate)
     raise AssertionError(args.cmd)
 
 

@@ -44,6 +44,7 @@ from aerolearn.core.config import check_range
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import StartPose, VelocityCommand
 from aerolearn.links.mavlink_target import MAV_FRAME_LOCAL_NED, UdpMavlink, UdpUrl, parse_udp_url
+from aerolearn.links.rosflight.board import decode_param, encode_param
 from aerolearn.links.rosflight.dialect import FIRMWARE_COMPONENT_ID, load_dialect
 from sitl.endpoints.px4_emulation import VehicleEvent
 from sitl.endpoints.px4_inputs import euler_from_quat
@@ -253,11 +254,13 @@ class RosflightVehicle:
         name = msg.param_id.split("\x00", 1)[0] if isinstance(msg.param_id, str) else ""
         if name not in self.params:
             return
+        ptype = 9 if isinstance(self.cfg.params[name], float) else 6  # REAL32 | INT32
         if msg.get_type() == "PARAM_SET":
-            self.params[name] = msg.param_value
+            self.params[name] = decode_param(msg.param_value, ptype)
         names = sorted(self.params)
         self.board.send(self.d.MAVLink_param_value_message(
-            name.encode(), self.params[name], 9, len(names), names.index(name)))
+            name.encode(), encode_param(self.params[name], ptype), ptype, len(names),
+            names.index(name)))
 
     def _on_offboard(self, msg: Any) -> None:
         if self.cfg.dialect == "2":  # u[3..5] roll, pitch, yaw rate, u[2] throttle

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import struct
 from collections.abc import Callable
 from typing import Any
 
@@ -26,6 +27,7 @@ ERROR_FLAGS = {0x01: "INVALID_MIXER", 0x02: "IMU_NOT_RESPONDING", 0x04: "RC_LOST
                0x08: "UNHEALTHY_ESTIMATOR", 0x10: "TIME_GOING_BACKWARDS",
                0x20: "UNCALIBRATED_IMU", 0x40: "BUFFER_OVERRUN", 0x80: "INVALID_FAILSAFE"}
 MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 6, 9
+INT_PARAM_TYPES = (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_(U)INT8/16/32: carried bytewise
 MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 18, 8
 
 
@@ -83,7 +85,8 @@ class BoardClient:
         kind = msg.get_type()
         if kind == "PARAM_VALUE":
             name = _param_name(msg.param_id)
-            self.params[name], self.param_types[name] = msg.param_value, msg.param_type
+            value = decode_param(msg.param_value, msg.param_type)
+            self.params[name], self.param_types[name] = value, msg.param_type
         elif kind == "ROSFLIGHT_CMD_ACK":
             self._acks[msg.command] = msg.success
         elif kind == "ROSFLIGHT_VERSION":
@@ -127,7 +130,7 @@ class BoardClient:
         def ask() -> None:
             self.ep.send(self.ep.d.MAVLink_param_set_message(
                 self.board_system_id, dialect.FIRMWARE_COMPONENT_ID, name.encode(),
-                float(value), ptype))
+                encode_param(value, ptype), ptype))
 
         await self._ask(ask, lambda: name in self.params and
                         math.isclose(self.params[name], value, abs_tol=1e-6), timeout_s,
@@ -157,6 +160,21 @@ class BoardClient:
                 ask()
                 t_ask = now
             await asyncio.sleep(0.01)
+
+
+def decode_param(wire: float, ptype: int) -> float:
+    """A PARAM_VALUE's value: integer types travel as the int32's bytes in the float field
+    (MAVLink's bytewise parameter encoding, which ROSflight uses)."""
+    if ptype in INT_PARAM_TYPES:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+def encode_param(value: float, ptype: int) -> float:
+    """The float field carrying ``value`` of type ``ptype`` (inverse of :func:`decode_param`)."""
+    if ptype in INT_PARAM_TYPES:
+        return float(struct.unpack("<f", struct.pack("<i", round(value)))[0])
+    return float(value)
 
 
 def _param_name(raw: Any) -> str:
