@@ -182,6 +182,7 @@ class RosflightLink:
             self._heartbeat_task = None
         self.endpoint.close()
         self.mocap.close()
+        await asyncio.sleep(0)  # the transports release their ports on the next iteration
 
     async def run(self) -> None:
         """Supervise: the control itself runs on the board's attitude messages."""
@@ -194,10 +195,12 @@ class RosflightLink:
 
     # -- board messages -----------------------------------------------------------------
     def _on_message(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if msg.get_srcComponent() != FIRMWARE_COMPONENT_ID or (
-                msg.get_srcSystem() != self.cfg.board_system_id and kind != "STATUSTEXT"):
-            self.foreign += 1  # (the 2.x firmware sends STATUSTEXT with another system id)
+        kind, sysid, compid = msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent()
+        board = sysid == self.cfg.board_system_id
+        # the 2.x firmware sends STATUSTEXT with a varying system id, PARAM_VALUE from comp 0
+        if not (compid == FIRMWARE_COMPONENT_ID and (board or kind == "STATUSTEXT") or
+                board and kind == "PARAM_VALUE"):
+            self.foreign += 1
             return
         now = self.clock.now()
         self.client.on_message(msg)

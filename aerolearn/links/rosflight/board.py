@@ -93,10 +93,11 @@ class BoardClient:
             self.version_text = _param_name(msg.version)
         elif kind == "STATUSTEXT":
             text = _param_name(msg.text)
+            if self.texts[-1:] != [(msg.severity, text)]:  # a refusal repeats at 50 Hz
+                level = logging.WARNING if msg.severity <= 4 else logging.INFO
+                log.log(level, "board: %s", text)
             self.texts.append((msg.severity, text))
             del self.texts[:-200]
-            level = logging.WARNING if msg.severity <= 4 else logging.INFO
-            log.log(level, "board: %s", text)
         elif kind == "ROSFLIGHT_STATUS":
             self.status = msg
             if msg.error_code != self._errors:

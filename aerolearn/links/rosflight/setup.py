@@ -135,6 +135,7 @@ async def setup_board(cfg: RosflightLinkConfig, wanted: dict[str, float], *,
         with contextlib.suppress(asyncio.CancelledError):
             await beat
         ep.close()
+        await asyncio.sleep(0)  # let the transport release the port (a link may bind it next)
 
 
 def cmd_setup(config: str, overrides: Sequence[str], *, calibrate: bool = True) -> int:
