@@ -10,7 +10,7 @@ export MKL_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export PYGAME_HIDE_SUPPORT_PROMPT := 1
 
-.PHONY: setup run test lint bench clean
+.PHONY: setup run run-rosflight test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -23,6 +23,10 @@ setup: $(STAMP)
 
 run: setup
 	$(VENV)/bin/aerolearn run --config configs/sitl.toml
+
+# the whole session on the real ROSflight firmware (../shared/rosflight-sil or $AEROLEARN_ROSFLIGHT_SIL)
+run-rosflight: setup
+	$(PY) -m sitl.endpoints.rf_sil_session --config configs/rosflight-sil.toml
 
 test: setup
 	$(PY) -m pytest -q

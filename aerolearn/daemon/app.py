@@ -45,12 +45,13 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
         return make_gamepad(cfg.gamepad)
     from sitl.pilot import SimulatedPilot
 
-    sim = getattr(link, "sim", None)
-    if sim is None:
+    # the simulator's truth, or a link's own mocap view of the flight (ROSflight)
+    truth = getattr(link, "pilot_truth", None) or getattr(getattr(link, "sim", None), "truth", None)
+    if truth is None:
         raise ConfigError("gamepad.type", "'sim_pilot' needs the in-process simulator "
                           "(link.type = 'sim'); use 'pygame' with a real link", source=cfg.source)
     pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
-    return make_gamepad(cfg.gamepad, pilot=pilot, truth=sim.truth)
+    return make_gamepad(cfg.gamepad, pilot=pilot, truth=truth)
 
 
 @asynccontextmanager

@@ -58,10 +58,12 @@ from aerolearn.core.types import (
 from aerolearn.links.mavlink_target import (
     MavlinkTargetSource,
     VehiclePose,
+    heading_to_ned,
     ned_to_heading,
     parse_udp_url,
 )
 from aerolearn.links.rosflight.link_config import RosflightLinkConfig
+from aerolearn.links.rosflight.mocap_view import MocapView, euler_from_quat
 
 MODE_ROLL_PITCH_YAWRATE_THROTTLE = 2
 FIRMWARE_COMPONENT_ID = 250
@@ -106,6 +108,10 @@ class RosflightLink:
         self._resting_since: float | None = None  # link time the vehicle came to rest low
         self._accel_up = 0.0
         self._t_heartbeat = -math.inf
+        self._quat_rates: tuple[tuple[float, ...], tuple[float, ...]] = ((1, 0, 0, 0), (0, 0, 0))
+        zero3 = (0.0, 0.0, 0.0)
+        self._view = MocapView(0.0, zero3, zero3, (1.0, 0.0, 0.0, 0.0), zero3, 0.0, 0.0, zero3,
+                               zero3, zero3, (0.0, 0.0, 0.0, 0.0), True)
         self._t_setpoint = -math.inf
         self.commands_sent = 0
         self.stale_setpoints = 0
@@ -205,7 +211,9 @@ class RosflightLink:
         now = self.clock.now()
         self.client.on_message(msg)
         if kind == "ATTITUDE_QUATERNION":
-            self._att, self._t_att = _euler(msg.q1, msg.q2, msg.q3, msg.q4), now
+            self._att, self._t_att = euler_from_quat(msg.q1, msg.q2, msg.q3, msg.q4), now
+            self._quat_rates = ((msg.q1, msg.q2, msg.q3, msg.q4),
+                                (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
             self._control(msg.time_boot_ms * 1e-3)
         elif kind == "SMALL_RANGE":  # out of the sensor's limits: no range (mocap then)
             valid = msg.min_range <= msg.range <= msg.max_range
@@ -305,6 +313,22 @@ class RosflightLink:
     def latest_target(self) -> TargetState | None:
         return self.mocap.latest_target()
 
+    def pilot_truth(self) -> MocapView:
+        """What a person watching the flight sees, from mocap + the board's attitude: the
+        fields of ``sitl.state.TruthState`` the simulated pilot reads (``gamepad.type =
+        "sim_pilot"`` on a ROSflight link); the last view while vehicle or pad is untracked."""
+        s, tgt = self.latest_vehicle(), self.mocap.latest_target()
+        if s is None or tgt is None:
+            return self._view
+        rel = tgt.pad_rel_heading_m
+        pad = tuple(p + d for p, d in zip(s.pos_ned_m, heading_to_ned(rel, s.yaw_rad),
+                                          strict=True))
+        quat, rates = self._quat_rates
+        self._view = MocapView(s.t_s, s.pos_ned_m, s.vel_ned_mps, quat, rates, s.yaw_rad,
+                               s.altitude_m, pad, (0.0, 0.0, 0.0), rel, (0.0, 0.0, 0.0, 0.0),
+                               s.landed)
+        return self._view
+
     def send(self, cmd: VelocityCommand) -> None:
         self._setpoint = cmd if cmd.is_finite() else HOLD
         self._t_setpoint = self.clock.now()
@@ -315,8 +339,19 @@ class RosflightLink:
 
     # -- episode ------------------------------------------------------------------------
     async def start_episode(self, start: StartPose | None) -> None:
-        state = self.latest_vehicle()
-        if state is None or not state.armed or state.landed:
+        c = self.cfg
+
+        def ready() -> bool:
+            s = self.latest_vehicle()
+            high = c.attach_altitude_m <= 0.0 or (
+                s is not None and s.altitude_m >= c.attach_altitude_m and
+                abs(s.vel_ned_mps[2]) < 0.2)
+            return s is not None and s.armed and not s.landed and high
+
+        if not ready() and c.attach_timeout_s > 0.0:  # the RC safety pilot takes off
+            with contextlib.suppress(LinkError):
+                await self._wait_for(ready, c.attach_timeout_s, "")
+        if not ready():
             raise LinkError(self.name, "the vehicle must be armed and hovering under RC "
                             "(ROSflight arms only from the transmitter)")
         self.reef.reset()
@@ -384,10 +419,3 @@ class RosflightLink:
                     await asyncio.sleep(0.02)
         except TimeoutError:
             raise LinkError(self.name, f"{what} within {timeout_s} s") from None
-
-
-def _euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw

@@ -35,6 +35,8 @@ class RosflightLinkConfig:
     setpoint_timeout_s: float = 0.5
     altitude_source: Literal["range", "mocap"] = "range"
     hold_action: Literal["rc", "hover"] = "rc"
+    attach_timeout_s: float = 0.0  # start_episode waits this long for the RC pilot (0: not)
+    attach_altitude_m: float = 0.0  # ... to hold the vehicle at least this high, and still
     fly_to_start: bool = False
     start_gain_per_s: float = 0.8
     start_speed_mps: float = 0.5
@@ -60,6 +62,8 @@ class RosflightLinkConfig:
                     "disarm_timeout_s"):
             check_positive(key, getattr(self, key))
         check_choice("altitude_source", self.altitude_source, ("range", "mocap"))
+        check_range("attach_timeout_s", self.attach_timeout_s, 0.0, 600.0)
+        check_range("attach_altitude_m", self.attach_altitude_m, 0.0, 100.0)
         check_choice("dialect", self.dialect, ("auto", "1", "2"))
         check_range("offboard_rate_hz", self.offboard_rate_hz, 20.0, 400.0)
         check_positive("param_timeout_s", self.param_timeout_s)
