@@ -30,10 +30,11 @@ altitude control is the companion's job (DESIGN.md §5). This link:
   0.25 m of a landing and the vehicle at rest are measured by mocap.
 
 ROSflight arms only from the RC transmitter, so :meth:`start_episode` attaches to a vehicle
-the safety pilot has armed and is holding in the air. :meth:`hold` stops offboard (RC takes
+the safety pilot has armed and is holding in the air (waiting up to ``attach_timeout_s``
+for it to be held still at ``attach_altitude_m``). :meth:`hold` stops offboard (RC takes
 over) or, with ``hold_action = "hover"``, keeps flying REEF with a zero setpoint.
-:meth:`end_episode` descends at ``land_speed_mps`` until the range says landed, then stops
-commanding and waits for the pilot to disarm.
+:meth:`end_episode` descends at ``land_speed_mps`` until landed (range, or mocap below the
+range's floor), then stops commanding and waits for the pilot to disarm.
 """
 
 from __future__ import annotations
@@ -62,14 +63,11 @@ from aerolearn.links.mavlink_target import (
     ned_to_heading,
     parse_udp_url,
 )
+from aerolearn.links.rosflight.board import offboard_control
 from aerolearn.links.rosflight.link_config import RosflightLinkConfig
 from aerolearn.links.rosflight.mocap_view import MocapView, euler_from_quat
 
-MODE_ROLL_PITCH_YAWRATE_THROTTLE = 2
 FIRMWARE_COMPONENT_ID = 250
-#: 2.x OFFBOARD_CONTROL in ROLL_PITCH_YAWRATE_THROTTLE: u[2] throttle, u[3..5] roll, pitch,
-#: yaw rate; every other channel (u[0], u[1], u[6..9]) carries the ignore bit
-IGNORE_UNUSED_V2 = 0x001 | 0x002 | 0x040 | 0x080 | 0x100 | 0x200
 log = logging.getLogger("aerolearn.rosflight")
 
 
@@ -97,6 +95,8 @@ class RosflightLink:
         self._t_sent: float | None = None  # board time of the last OFFBOARD_CONTROL
         self.rc_in_control = True  # the board's rc_override: RC has (some) authority
         self.rc_takeovers = 0
+        self.late_commands = 0  # gaps > 100 ms (wall) between offboard commands
+        self._t_sent_wall = -math.inf
         self.mocap = MavlinkTargetSource(cfg.mocap, clock, self._pose)
         self.reef = ReefVelocityController(cfg.reef)
         self._setpoint: VelocityCommand = HOLD
@@ -270,17 +270,19 @@ class RosflightLink:
                                                  out.yaw_rate_rad_s, out.throttle))
         self._t_sent = t_board_s
         self.commands_sent += 1
+        now, last_wall = self.clock.now(), self._t_sent_wall
+        self._t_sent_wall = now
+        if sent is not None and now - last_wall > 0.1:  # OFFBOARD_TIMEOUT: RC had it
+            self.late_commands += 1
+            log.info("offboard command %.0f ms after the last (the loop stalled)",
+                     (now - last_wall) * 1e3)
 
     def offboard_message(self, roll_rad: float, pitch_rad: float, yaw_rate_rad_s: float,
                          throttle: float) -> Any:
         """OFFBOARD_CONTROL in the board's dialect; ``throttle`` in motor units (÷ RC_MAX_THR)."""
         thr = min(1.0, max(0.0, throttle / self.rc_max_thr))
-        mode = MODE_ROLL_PITCH_YAWRATE_THROTTLE
-        if self.endpoint.version == "1":
-            return self.d.MAVLink_offboard_control_message(mode, 0, roll_rad, pitch_rad,
-                                                           yaw_rate_rad_s, thr)
-        u = [0.0, 0.0, thr, roll_rad, pitch_rad, yaw_rate_rad_s, 0.0, 0.0, 0.0, 0.0]
-        return self.d.MAVLink_offboard_control_message(mode, IGNORE_UNUSED_V2, u)
+        return offboard_control(self.d, self.endpoint.version or "2", roll_rad, pitch_rad,
+                                yaw_rate_rad_s, thr)
 
     # -- state --------------------------------------------------------------------------
     def _pose(self) -> VehiclePose | None:

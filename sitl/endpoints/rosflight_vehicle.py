@@ -200,7 +200,8 @@ class RosflightVehicle:
 
     def _fly(self, dt_s: float) -> None:
         cmd = self._cmd
-        fresh = cmd is not None and self.t_s - cmd[0] <= self.cfg.offboard_timeout_s
+        timeout_s = self.params["OFFBOARD_TIMEOUT"] * 1e-3  # the parameter (ms), as set
+        fresh = cmd is not None and self.t_s - cmd[0] <= timeout_s
         use = fresh and cmd is not None and cmd[1] in (MODE_RATE, MODE_ANGLE)
         if use != (not self.rc_control):
             self._event("control", "offboard" if use else "rc")

@@ -29,6 +29,10 @@ ERROR_FLAGS = {0x01: "INVALID_MIXER", 0x02: "IMU_NOT_RESPONDING", 0x04: "RC_LOST
 MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 6, 9
 INT_PARAM_TYPES = (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_(U)INT8/16/32: carried bytewise
 MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 18, 8
+MODE_ROLL_PITCH_YAWRATE_THROTTLE = 2
+#: 2.x OFFBOARD_CONTROL in ROLL_PITCH_YAWRATE_THROTTLE: u[2] throttle, u[3..5] roll, pitch,
+#: yaw rate; every other channel (u[0], u[1], u[6..9]) carries its ignore bit
+IGNORE_UNUSED_V2 = 0x001 | 0x002 | 0x040 | 0x080 | 0x100 | 0x200
 
 
 def error_names(code: int) -> str:
@@ -161,6 +165,19 @@ class BoardClient:
                 ask()
                 t_ask = now
             await asyncio.sleep(0.01)
+
+
+def offboard_control(d: Any, version: str, roll_rad: float, pitch_rad: float,
+                     yaw_rate_rad_s: float, throttle: float) -> Any:
+    """OFFBOARD_CONTROL in ROLL_PITCH_YAWRATE_THROTTLE for dialect module ``d`` of
+    ``version`` (1.x: x, y, z, F; 2.x: ``u[10]`` with the unused channels ignored);
+    ``throttle`` as the firmware takes it (before its RC_MAX_THR scaling)."""
+    mode = MODE_ROLL_PITCH_YAWRATE_THROTTLE
+    if version == "1":
+        return d.MAVLink_offboard_control_message(mode, 0, roll_rad, pitch_rad,
+                                                  yaw_rate_rad_s, throttle)
+    u = [0.0, 0.0, throttle, roll_rad, pitch_rad, yaw_rate_rad_s, 0.0, 0.0, 0.0, 0.0]
+    return d.MAVLink_offboard_control_message(mode, IGNORE_UNUSED_V2, u)
 
 
 def decode_param(wire: float, ptype: int) -> float:

@@ -281,6 +281,8 @@ async def test_reef_holds_altitude_under_offboard_then_lands(
         assert not link.rc_in_control and link.rc_takeovers == 0
         landing = asyncio.create_task(link.end_episode())
         await wait(lambda: (s := link.latest_vehicle()) is not None and s.landed, 30, "landed")
+        rest = link.latest_vehicle()
+        rest_truth = bridge.latest.height_m if bridge.latest else math.nan
         await rf_sil.ctl_cmd(f"ch {ARM_CH} 0")  # the safety pilot disarms after touchdown
         await asyncio.wait_for(landing, 15)
     finally:
@@ -293,6 +295,9 @@ async def test_reef_holds_altitude_under_offboard_then_lands(
     assert link.rc_max_thr == pytest.approx(0.7)
     (out,) = bridge.outcomes
     assert out.landed and out.touchdown_speed_mps < 0.6
+    # at rest the sonar reads below its 0.25 m floor: the altitude is mocap's (CG 0.12 m)
+    assert rest is not None and rest.altitude_m == pytest.approx(rest_truth, abs=0.02)
+    assert rest.altitude_m < 0.2
     report("rf_sil REEF hover altitude error mean m", mean)
     report("rf_sil REEF hover altitude error rms m", rms)
     report("rf_sil REEF hover drift m (8 s)", drift)
@@ -361,3 +366,22 @@ async def test_rc_takes_over_when_the_link_process_is_killed(
     assert takeover < 1.0  # OFFBOARD_TIMEOUT 100 ms; the status arrives at 10 Hz
     assert height > 1.0  # the RC safety pilot holds the vehicle
     report("rf_sil RC takeover after kill -9 of the link s (status 10 Hz)", takeover)
+
+
+# -- the setup command's bad input (no board needed) ----------------------------------------
+
+def test_setup_command_refuses_bad_input_in_one_line(
+        tmp_path: Path, free_port: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    from aerolearn.cli import main
+
+    silent = tmp_path / "silent.toml"
+    silent.write_text(f'[link]\ntype = "rosflight"\nbind = "127.0.0.1:{free_port()}"\n'
+                      f'board = "127.0.0.1:{free_port()}"\nconnect_timeout_s = 0.3\n')
+    cases = [(["--config", str(ROOT / "configs" / "px4.toml")], "link.type"),
+             (["--config", str(silent), "--set", "RC_MAX_THR"], "--set"),
+             (["--config", str(silent), "--set", "RC_MAX_THR=abc"], "--set"),
+             (["--config", str(silent)], "no ROSflight board status")]
+    for args, needle in cases:
+        assert main(["rosflight", "setup", *args]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and err.count("\n") == 1 and "Traceback" not in err
