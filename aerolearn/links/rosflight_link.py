@@ -195,7 +195,7 @@ class RosflightLink:
         while True:
             await asyncio.sleep(0.5)
             silent = self.clock.now() - self._t_heartbeat
-            if silent > self.cfg.connect_timeout_s:
+            if silent > self.cfg.board_timeout_s:
                 self._active = False
                 raise LinkError(self.name, f"board silent for {silent:.1f} s")
 

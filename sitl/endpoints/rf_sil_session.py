@@ -72,6 +72,7 @@ class SafetyPilot:
         self._sock.setblocking(False)
         self._touchdowns = 0
         self._t_state = 0.0
+        self.verbose = bool(os.environ.get("AEROLEARN_RF_PILOT_VERBOSE"))
 
     def send(self, *texts: str) -> None:
         for text in texts:
@@ -87,6 +88,8 @@ class SafetyPilot:
             self._sock.close()
 
     def _to(self, state: str, now: float) -> None:
+        if self.verbose:
+            print(f"safety pilot {now:.2f}: {self.state} -> {state}", flush=True)
         self.state, self._t_state = state, now
 
     def step(self, now: float) -> None:
@@ -184,10 +187,16 @@ async def run_session(config: str, data_dir: str | None) -> int:
         with (Path(tmp) / "rf_sil.log").open("wb") as log:
             proc = subprocess.Popen(args, stdout=log, stderr=log)
         try:
-            return await _fly(cfg_path, ports, data_dir)
+            rc = await _fly(cfg_path, ports, data_dir)
         finally:
+            alive = proc.poll() is None
             proc.kill()
             proc.wait(timeout=5)
+        if rc != 0 or not alive:
+            tail = (Path(tmp) / "rf_sil.log").read_text(errors="replace").splitlines()[-15:]
+            print(f"rf_sil {'running' if alive else f'exited ({proc.returncode})'}; its log "
+                  "ends:\n  " + "\n  ".join(tail), file=sys.stderr)
+        return rc
 
 
 async def _fly(cfg_path: Path, ports: dict[str, int], data_dir: str | None) -> int:

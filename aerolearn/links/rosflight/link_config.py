@@ -30,6 +30,7 @@ class RosflightLinkConfig:
     mocap: MavlinkTargetConfig = field(default_factory=_mocap_default)
     reef: ReefConfig = field(default_factory=ReefConfig)
     connect_timeout_s: float = 5.0
+    board_timeout_s: float = 5.0  # no board HEARTBEAT this long: the link is lost
     state_timeout_s: float = 0.3
     max_dt_s: float = 0.1
     setpoint_timeout_s: float = 0.5
@@ -54,7 +55,8 @@ class RosflightLinkConfig:
         parse_udp_url(f"udpin:{self.board}", key="board", allow_remote=self.allow_remote)
         for key in ("system_id", "component_id", "board_system_id"):
             check_range(key, getattr(self, key), 1, 255)
-        for key in ("connect_timeout_s", "state_timeout_s", "max_dt_s", "setpoint_timeout_s",
+        for key in ("connect_timeout_s", "board_timeout_s", "state_timeout_s", "max_dt_s",
+                    "setpoint_timeout_s",
                     "start_gain_per_s",
                     "start_speed_mps", "start_tolerance_m", "start_timeout_s",
                     "land_speed_mps", "landed_altitude_m", "landed_speed_mps", "landed_hold_s",
