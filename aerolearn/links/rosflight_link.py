@@ -274,8 +274,8 @@ class RosflightLink:
         self._t_sent_wall = now
         if sent is not None and now - last_wall > 0.1:  # OFFBOARD_TIMEOUT: RC had it
             self.late_commands += 1
-            log.info("offboard command %.0f ms after the last (the loop stalled)",
-                     (now - last_wall) * 1e3)
+            log.warning("offboard command %.0f ms after the last (> OFFBOARD_TIMEOUT: the "
+                        "companion stalled)", (now - last_wall) * 1e3)
 
     def offboard_message(self, roll_rad: float, pitch_rad: float, yaw_rate_rad_s: float,
                          throttle: float) -> Any:

@@ -3,7 +3,7 @@
     aerolearn sitl --mavlink udpout:127.0.0.1:14540 --gcs udpout:127.0.0.1:14550 \\
         [--seed 0] [--start N,E,ALT[,YAW_DEG]] [--pad-speed 0.25] [--speed-factor 1]
     aerolearn sitl rosflight [--board 127.0.0.1:14525] [--companion 127.0.0.1:14520] \\
-        [--mocap udpout:127.0.0.1:14530] [...same episode options]
+        [--mocap udpout:127.0.0.1:14530] [--dialect 1|2] [...same episode options]
 
 The PX4-like vehicle serves MAVSDK on ``--mavlink`` and a ground station (MAVProxy, QGC)
 on ``--gcs`` (``--gcs none`` to disable). Runs until SIGINT/SIGTERM (or ``--duration``
@@ -39,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--board", default="127.0.0.1:14525", help="ROSflight board bind HOST:PORT")
     p.add_argument("--companion", default="127.0.0.1:14520", help="ROSflight companion HOST:PORT")
     p.add_argument("--mocap", default="udpout:127.0.0.1:14530", help="mocap feed URL or none")
+    p.add_argument("--dialect", choices=("1", "2"), default="1",
+                   help="rosflight: the firmware generation the board speaks")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start", default="0,-2,1.5,0", help="N,E,ALT[,YAW_DEG] in metres/degrees")
     p.add_argument("--start-mode", choices=("air", "ground"), default="air",
@@ -83,7 +85,8 @@ def build(args: argparse.Namespace) -> Any:
         rcfg = RosflightVehicleConfig(
             board_bind=args.board, companion_addr=args.companion,
             mocap_url="" if args.mocap in none else args.mocap,
-            allow_remote=args.allow_remote, speed_factor=args.speed_factor)
+            allow_remote=args.allow_remote, speed_factor=args.speed_factor,
+            dialect=args.dialect)
         return RosflightVehicle(rcfg, sim, seed=args.seed, start=start, pad=pad)
     from sitl.endpoints.mavlink_vehicle import MavlinkVehicle, MavlinkVehicleConfig
     from sitl.endpoints.px4_emulation import LogicConfig

@@ -385,3 +385,14 @@ def test_setup_command_refuses_bad_input_in_one_line(
         assert main(["rosflight", "setup", *args]) == 2
         err = capsys.readouterr().err
         assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_the_rf_sil_session_config_loads_as_a_whole_daemon_config() -> None:
+    from aerolearn.daemon.settings import load_settings
+
+    cfg = load_settings(ROOT / "configs" / "rosflight-sil.toml")
+    link = cfg.link
+    assert isinstance(link, RosflightLinkConfig)
+    assert (link.dialect, link.attach_timeout_s > 0, link.fly_to_start) == ("2", True, True)
+    assert link.reef.hover_throttle == pytest.approx(0.373)  # rf_sil's motor command at hover
+    assert cfg.gamepad.type == "sim_pilot" and cfg.session.demos == 10
