@@ -10,7 +10,7 @@ export MKL_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export PYGAME_HIDE_SUPPORT_PROMPT := 1
 
-.PHONY: setup run run-px4 test lint bench clean
+.PHONY: setup run run-px4 run-rosflight test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -29,6 +29,10 @@ run: setup
 # `make run-px4 ARGS=--quick` for 2 demonstrations, 1 rollout, 1 intervention, few epochs.
 run-px4: setup
 	$(PY) tools/run_px4.py $(ARGS)
+
+# the whole session on the real ROSflight firmware (../shared/rosflight-sil or $AEROLEARN_ROSFLIGHT_SIL)
+run-rosflight: setup
+	$(PY) -m sitl.endpoints.rf_sil_session --config configs/rosflight-sil.toml
 
 test: setup
 	$(PY) -m pytest -q

@@ -91,6 +91,16 @@ def _parser() -> Parser:
                     help="also fly these, e.g. pid,lqr,mrac (default: none)")
     ev.add_argument("--serial", action="store_true",
                     help="one scalar SITL per start: the slow reference path (default: batched)")
+
+    rf = sub.add_parser("rosflight", help="'setup': set a ROSflight board's session parameters, "
+                        "calibrate accel/baro, write (README: ROSflight board setup)")
+    rf.add_argument("what", choices=["setup"], help="the board action")
+    rf.add_argument("--config", default="configs/rosflight.toml",
+                    help="daemon configuration with the [link] board (default: %(default)s)")
+    rf.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="also set this parameter (repeatable; default: none)")
+    rf.add_argument("--no-calibrate", action="store_true",
+                    help="skip the accelerometer and baro calibration (default: calibrate)")
     return p
 
 
@@ -175,6 +185,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return cmd_evaluate(args.policies, args.config, n=args.n, seed=args.seed,
                             pad_motion=args.pad, serial=args.serial,
                             baselines=[b for b in args.baselines.split(",") if b])
+    if args.cmd == "rosflight":
+        from aerolearn.links.rosflight.setup import cmd_setup
+
+        return cmd_setup(args.config, args.set, calibrate=not args.no_calibrate)
     raise AssertionError(args.cmd)
 
 

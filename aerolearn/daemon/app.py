@@ -45,13 +45,16 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
         return make_gamepad(cfg.gamepad)
     from sitl.pilot import SimulatedPilot
 
+    # the simulator's truth, the pad camera's beside a real link, or a link's own mocap
+    # view of the flight (ROSflight)
     sim = getattr(link, "sim", None)
-    truth = sim.truth if sim is not None else getattr(link, "truth", None)
+    truth = getattr(link, "pilot_truth", None) or (
+        sim.truth if sim is not None else getattr(link, "truth", None))
     if truth is None:
         raise ConfigError("gamepad.type", "'sim_pilot' needs a simulated world to watch: the "
-                          "in-process simulator (link.type = 'sim') or the pad camera beside a "
-                          "real link ([truth] source = 'pad_camera'); use 'pygame' otherwise",
-                          source=cfg.source)
+                          "in-process simulator (link.type = 'sim'), the pad camera beside a "
+                          "real link ([truth] source = 'pad_camera') or a ROSflight mocap "
+                          "bridge; use 'pygame' otherwise", source=cfg.source)
     pilot = SimulatedPilot(cfg.pilot, cfg.gamepad.shape, seed=cfg.run.seed)
     return make_gamepad(cfg.gamepad, pilot=pilot, truth=truth)
 
