@@ -278,6 +278,46 @@ def flying_steady(obs: Observer) -> Any:
     return (t, mode, armed) if armed and mode in (OFFBOARD, HOLD) else None
 
 
+def daemon_config(tmp_path: Path, url: str, extra: str = "") -> Path:
+    """configs/px4.toml for ``url``, with a scripted pad that never moves (the daemon then
+    holds in offboard), no real-time priority (a shared machine), no fly-to-start."""
+    text = (ROOT / "configs" / "px4.toml").read_text()
+    for old, new in (('url = "udpin://127.0.0.1:14540"', f'url = "{url}"'),
+                     ("realtime_priority = 20", "realtime_priority = 0"),
+                     ("fly_to_start = true", "fly_to_start = false")):
+        assert old in text
+        text = text.replace(old, new)
+    config = tmp_path / "px4-test.toml"
+    config.write_text(text + '\n[gamepad]\ntype = "scripted"\n\n[session]\n'
+                      'live_status = false\n' + extra)
+    return config
+
+
+def test_kill_9_of_the_daemon_mid_offboard_lands_px4(observed: Any, tmp_path: Path,
+                                                     report: Any) -> None:
+    """``aerolearn run`` (configs/px4.toml) flying its first episode in OFFBOARD (no pad
+    camera here, so the pad is not required: the daemon streams zero velocity) is killed
+    with -9: PX4's failsafe engages within COM_OF_LOSS_T + 0.5 s and lands (the shipped
+    COM_OBL_RC_ACT = 4, set by the daemon at connect)."""
+    sih, obs = observed
+    config = daemon_config(tmp_path, sih.url, "\n[telemetry]\nrequire_target = false\n")
+    with daemon_cli(config, tmp_path / "data") as proc:
+        wait_obs(lambda: (e := flying_steady(obs)) and e[1] == OFFBOARD or None, 150,
+                 "the daemon's first episode in OFFBOARD")
+        time.sleep(1.0)
+        assert obs.modes[-1][1] == OFFBOARD  # still offboard: the daemon is in control
+        t_kill = obs.t_boot_s
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    t_landing = wait_obs(lambda: obs.landing_after(t_kill), 10, "PX4's Land failsafe")
+    report("px4 sih daemon kill -9: Land failsafe after the kill s (PX4 time)",
+           t_landing - t_kill)
+    assert 1.0 - 0.15 <= t_landing - t_kill <= 1.0 + 0.5
+    land = wait_obs(lambda: obs.first_after(t_kill, lambda e: e[1] == LAND), 5, "LAND mode")
+    wait_obs(lambda: obs.first_after(land[0], lambda e: not e[2]), 40,
+             "PX4 landing and disarming after the daemon died")
+
+
 def test_sigint_to_the_daemon_in_the_air_lands_and_exits_130(observed: Any,
                                                               tmp_path: Path) -> None:
     """``aerolearn run`` with configs/px4.toml (url, a scripted pad that never moves, no
@@ -285,14 +325,7 @@ def test_sigint_to_the_daemon_in_the_air_lands_and_exits_130(observed: Any,
     SIGINT → the daemon lands the vehicle (on_shutdown = "land"), exits 130, and PX4 lands
     and disarms. (No pad camera here, so the daemon holds in the air, as it should.)"""
     sih, obs = observed
-    text = (ROOT / "configs" / "px4.toml").read_text()
-    for old, new in (('url = "udpin://127.0.0.1:14540"', f'url = "{sih.url}"'),
-                     ("realtime_priority = 20", "realtime_priority = 0"),
-                     ("fly_to_start = true", "fly_to_start = false")):
-        assert old in text
-        text = text.replace(old, new)
-    config = tmp_path / "px4-test.toml"
-    config.write_text(text + '\n[gamepad]\ntype = "scripted"\n\n[session]\nlive_status = false\n')
+    config = daemon_config(tmp_path, sih.url)
     with daemon_cli(config, tmp_path / "data") as proc:
         wait_obs(lambda: flying_steady(obs), 150, "the daemon's first episode in the air")
         time.sleep(1.0)
