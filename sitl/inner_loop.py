@@ -3,9 +3,10 @@
 Cascade, as in PX4's multicopter stack: body-velocity setpoint (heading frame) → NED
 velocity PI → acceleration → thrust vector (tilt-limited) → attitude setpoint (quaternion)
 → attitude P → body-rate setpoint → rate PID → angular acceleration → torque (nominal
-inertia) → mixer (nominal geometry) → rotor speed commands. The attitude/throttle mode
-(ROSFlight's ROLL_PITCH_YAWRATE_THROTTLE) enters at the attitude setpoint; throttle is
-collective thrust as a fraction of the vehicle's full thrust (linear in thrust).
+inertia) → desaturating mixer (nominal geometry) → rotor speed commands. The
+attitude/throttle mode (ROSFlight's ROLL_PITCH_YAWRATE_THROTTLE) enters at the attitude
+setpoint; throttle is collective thrust as a fraction of the vehicle's full thrust (linear
+in thrust).
 
 Rates like a real autopilot: the velocity loop runs at ``velocity_loop_hz`` (50 Hz, PX4's
 position-control rate with a 50 Hz estimator) and the attitude + rate loops at
@@ -208,7 +209,7 @@ def rate_loop(
     ×3, previous body rates ×3). Returns rotor speed commands and the new ``rl``.
     """
     clip = ops.clip
-    att_p, lr, ly, li, ki, kyi, kd_dt, kp, kyp = g.rate_k
+    att_p, lr, ly, li, ki, kyi, kd, kp, kyp = g.rate_k
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     tw, tx, ty, tz = att[0], att[1], att[2], att[3]
     ew = qw * tw + qx * tx + qy * ty + qz * tz  # conj(q) ⊗ q_sp
@@ -225,7 +226,7 @@ def rate_loop(
     ip = clip(rl[0] + ki * ep * dt, -li, li)
     iq = clip(rl[1] + ki * eq * dt, -li, li)
     ir = clip(rl[2] + kyi * er * dt, -li, li)
-    kd = kd_dt / dt
+    kd = kd / dt
     ixx, iyy, izz = g.inertia
     mx = ixx * (kp * ep + ip - kd * (p - rl[3]))
     my = iyy * (kp * eq + iq - kd * (q - rl[4]))
