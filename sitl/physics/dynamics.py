@@ -12,9 +12,9 @@ translation; the explicit midpoint rule (second order) for Euler's equations
 I ω̇ = M − ω × Iω, so the torque-free invariants (energy, |L|) drift as dt², not dt (the
 explicit Euler it replaces gained 8.7 % energy in 20 s of tumbling at 500 Hz, this 6e-7);
 the quaternion by q ⊗ exp(ω_½ dt/2) with the midpoint rate ω_½ — the exponential taken as
-(1, tan(θ/2) n) renormalised, tan written to O(θ⁵), so the step rotates by θ = |ω_½| dt
-to ~1e-13 rad without trigonometry; rotor speeds by the exact first-order-lag
-discretisation.
+(1, tan(x) n) renormalised, x = |ω_½| dt/2 and tan(x) ≈ x + x³/3, so the step rotates by
+2x to within 4x⁵/15 (2e-13 rad at 3.7 rad/s and 500 Hz) without trigonometry; rotor
+speeds by the exact first-order-lag discretisation.
 """
 
 from __future__ import annotations
