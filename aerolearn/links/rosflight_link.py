@@ -63,7 +63,7 @@ from aerolearn.links.mavlink_target import (
     ned_to_heading,
     parse_udp_url,
 )
-from aerolearn.links.rosflight.board import offboard_control
+from aerolearn.links.rosflight.board import offboard_control, version_major
 from aerolearn.links.rosflight.link_config import RosflightLinkConfig
 from aerolearn.links.rosflight.mocap_view import MocapView, euler_from_quat
 
@@ -162,11 +162,15 @@ class RosflightLink:
                              "no ROSFLIGHT_STATUS in the board's dialect")
 
     async def _read_board(self) -> None:
-        from aerolearn.links.rosflight.dialect import load_dialect
-
-        cmd = load_dialect().ROSFLIGHT_CMD_SEND_VERSION
-        with contextlib.suppress(LinkError):  # informative only
+        cmd = self.d.ROSFLIGHT_CMD_SEND_VERSION
+        with contextlib.suppress(LinkError):  # no ROSFLIGHT_VERSION: the status decided
             await self.client.command(cmd, timeout_s=self.cfg.param_timeout_s)
+            await self._wait_for(lambda: self.client.version_text is not None, 0.3, "")
+        text = self.client.version_text or ""
+        major = version_major(text)
+        if major is not None and major != self.endpoint.version:
+            raise LinkError(self.name, f"the board reports firmware {text} but speaks the "
+                            f"ROSflight {self.endpoint.version}.x dialect")
         thr = await self.client.get_param("RC_MAX_THR", self.cfg.param_timeout_s)
         if not 0.05 <= thr <= 1.0:
             raise LinkError(self.name, f"board parameter RC_MAX_THR = {thr} (needs 0.05-1)")

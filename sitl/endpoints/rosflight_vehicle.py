@@ -81,6 +81,7 @@ class RosflightVehicleConfig:
     range_max_m: float = 8.0
     disarm_after_land_s: float = 2.0
     dialect: str = "1"
+    version: str = ""  # ROSFLIGHT_VERSION text ("" = "v1.3.1-sitl" / "v2.0.1-sitl" by dialect)
 
     @property
     def params(self) -> dict[str, float]:
@@ -241,8 +242,13 @@ class RosflightVehicle:
             self._on_offboard(msg)
         elif kind == "ROSFLIGHT_CMD":
             self.counters.commands += 1
-            ok = 1 if msg.command <= self.d.ROSFLIGHT_CMD_WRITE_PARAMS else 0
+            version = msg.command == self.d.ROSFLIGHT_CMD_SEND_VERSION
+            ok = 1 if msg.command <= self.d.ROSFLIGHT_CMD_WRITE_PARAMS or version else 0
             self.board.send(self.d.MAVLink_rosflight_cmd_ack_message(msg.command, ok))
+            if version:
+                text = self.cfg.version or ("v2.0.1-sitl" if self.cfg.dialect == "2"
+                                            else "v1.3.1-sitl")
+                self.board.send(self.d.MAVLink_rosflight_version_message(text.encode()))
         elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg)
         elif kind == "HEARTBEAT" and not self.heard_companion:

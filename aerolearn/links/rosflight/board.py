@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import re
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -165,6 +166,13 @@ class BoardClient:
                 ask()
                 t_ask = now
             await asyncio.sleep(0.01)
+
+
+def version_major(text: str | None) -> str | None:
+    """The firmware generation a ROSFLIGHT_VERSION text names ("v2.0.1" → "2"), if any (a
+    build from git may say only "latest-0-ge8cf6a0f": then None, and the status decides)."""
+    m = re.match(r"\s*v?(\d+)\.\d+", text or "")
+    return m.group(1) if m and m.group(1) in dialect.VERSIONS else None
 
 
 def offboard_control(d: Any, version: str, roll_rad: float, pitch_rad: float,

@@ -84,11 +84,13 @@ def test_a_status_passes_exactly_one_dialect() -> None:
 # -- dialect choice against the emulated board (1.x and 2.x) ----------------------------------
 
 async def _emulated(free_port: Any, run_vehicle: Any, board_dialect: str,
-                    link_dialect: str) -> tuple[RosflightLink, RosflightVehicle, Any]:
+                    link_dialect: str, version: str = "",
+                    ) -> tuple[RosflightLink, RosflightVehicle, Any]:
     pb, pc, pm = free_port(), free_port(), free_port()
     board = RosflightVehicle(RosflightVehicleConfig(
         board_bind=f"127.0.0.1:{pb}", companion_addr=f"127.0.0.1:{pc}",
-        mocap_url=f"udpout:127.0.0.1:{pm}", dialect=board_dialect), Simulator(SimConfig()),
+        mocap_url=f"udpout:127.0.0.1:{pm}", dialect=board_dialect, version=version),
+        Simulator(SimConfig()),
         seed=3, pad=PadConfig(motion="static"))
     cfg = RosflightLinkConfig(bind=f"127.0.0.1:{pc}", board=f"127.0.0.1:{pb}",
                               mocap=MavlinkTargetConfig(url=f"udpin:127.0.0.1:{pm}"),
@@ -105,6 +107,7 @@ async def test_auto_dialect_recognises_1x_and_2x_boards(
         try:
             await link.connect()
             assert link.endpoint.version == version
+            assert link.client.version_text == f"v{'2.0.1' if version == '2' else '1.3.1'}-sitl"
             assert link.rc_max_thr == pytest.approx(board.params["RC_MAX_THR"])
             await wait(lambda: board.heard_companion, 5, "companion heartbeat")
             await link.start_episode(None)
@@ -127,6 +130,19 @@ async def test_a_board_of_the_other_dialect_is_a_clear_error(
         with pytest.raises(LinkError, match=r'dialect = "2" but the board speaks the '
                                             r"ROSflight 1.x dialect"):
             await link.connect()
+    link, _, running = await _emulated(free_port, run_vehicle, "2", "auto", "v1.3.0")
+    async with running:
+        with pytest.raises(LinkError, match=r"reports firmware v1.3.0 but speaks the "
+                                            r"ROSflight 2.x dialect"):
+            await link.connect()
+
+
+def test_version_texts_name_a_generation_or_none() -> None:
+    from aerolearn.links.rosflight.board import version_major
+
+    assert [version_major(t) for t in ("v2.0.1", "1.3.1-12-gabc", " v1.0", "latest-0-ge8cf6a0f",
+                                       "v3.1", "", None)] == ["2", "1", "1", None, None, None,
+                                                              None]
 
 
 # -- rf_sil ---------------------------------------------------------------------------------
