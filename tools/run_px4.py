@@ -19,6 +19,7 @@ import argparse
 import asyncio
 import contextlib
 import fcntl
+import logging
 import os
 import random
 import shutil
@@ -159,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep-data", action="store_true", help="do not clear the data dir first")
     p.add_argument("-p", "--param", action="append", default=[], help="PX4 NAME=VALUE")
     args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("aerolearn.links.truth").setLevel(logging.INFO)  # PX4 estimate vs truth
     sys.path.insert(0, str(ROOT))
     from aerolearn.commands import run_session
     from aerolearn.core.errors import AerolearnError

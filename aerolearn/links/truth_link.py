@@ -22,6 +22,8 @@ Everything else is the wrapped link's (``__getattr__``), so link-specific hooks 
 
 from __future__ import annotations
 
+import logging
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -38,6 +40,8 @@ from aerolearn.links.base import Link
 from aerolearn.links.mavlink_target import parse_udp_url
 from sitl.endpoints.sih_channel import PadTruthClient
 from sitl.state import TruthState
+
+log = logging.getLogger("aerolearn.links.truth")
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,31 @@ class TruthConfig:
             check_positive(key, getattr(self, key))
 
 
+class EstimateErrors:
+    """How far the flight stack's estimate (what the policy flies on) is from truth, over
+    the ticks of one episode: horizontal velocity and heading. Running sums only."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.vel_sum = self.vel_max = self.yaw_sum = self.yaw_max = 0.0
+
+    def add(self, v: VehicleState, truth: TruthState | None) -> None:
+        if truth is None:
+            return
+        dv = math.hypot(v.vel_ned_mps[0] - truth.vel_ned_mps[0],
+                        v.vel_ned_mps[1] - truth.vel_ned_mps[1])
+        dy = abs(math.remainder(v.yaw_rad - truth.yaw_rad, math.tau))
+        self.n += 1
+        self.vel_sum, self.vel_max = self.vel_sum + dv, max(self.vel_max, dv)
+        self.yaw_sum, self.yaw_max = self.yaw_sum + dy, max(self.yaw_max, dy)
+
+    def __str__(self) -> str:
+        n = max(self.n, 1)
+        return (f"estimate vs truth over {self.n} ticks: horizontal velocity error mean "
+                f"{self.vel_sum / n:.2f} m/s (max {self.vel_max:.2f}), heading error mean "
+                f"{math.degrees(self.yaw_sum / n):.1f}° (max {math.degrees(self.yaw_max):.1f}°)")
+
+
 class PadTruthLink:
     """``Link`` = a real link + the pad camera's truth (see the module docstring)."""
 
@@ -73,6 +102,7 @@ class PadTruthLink:
         self._pad: Any = None
         self._flying = False
         self.truth_outcomes = 0  # episodes whose recorded outcome came from truth
+        self.estimate_errors = EstimateErrors()  # the flight stack's estimate vs truth
 
     def __getattr__(self, name: str) -> Any:  # link-specific hooks of the wrapped link
         return getattr(self.inner, name)
@@ -97,12 +127,16 @@ class PadTruthLink:
 
     async def start_episode(self, start: StartPose | None) -> None:
         self._flying = False
+        self.estimate_errors = EstimateErrors()
         await self.inner.start_episode(start)
         await self.client.begin(self._seed, self._pad, self.cfg.begin_timeout_s)
         self._flying = True
 
     def latest_vehicle(self) -> VehicleState | None:
-        return self.inner.latest_vehicle()
+        v = self.inner.latest_vehicle()
+        if v is not None and self._flying:
+            self.estimate_errors.add(v, self.client.truth())
+        return v
 
     def latest_target(self) -> TargetState | None:
         return self.inner.latest_target()
@@ -112,6 +146,8 @@ class PadTruthLink:
 
     async def end_episode(self) -> LandingOutcome | None:
         self._flying = False
+        if self.estimate_errors.n:
+            log.info("%s: %s", self.name, self.estimate_errors)
         inner = await self.inner.end_episode()
         out = self.client.outcome
         t_end = self.clock.now() + self.cfg.outcome_wait_s

@@ -95,6 +95,8 @@ async def test_daemon_flies_a_demonstration_on_the_emulation_with_the_pad_camera
     err = float(np.hypot(out.x_m - truth.x_m, out.y_m - truth.y_m))
     assert err < 0.03  # degE7 quantisation + one truth period of motion
     assert cam.counters.episodes == 1
+    errors = d.link.estimate_errors  # the emulation's estimate: truth + mocap-class noise
+    assert errors.n > 100 and errors.vel_sum / errors.n < 0.1 and errors.yaw_max < 0.05
     cols = d.recorder.buffer.episode_arrays(stats.index)
     assert np.all(cols.source == int(Source.HUMAN)) and len(cols.source) > 100
     finite = np.isfinite(cols.truth_vehicle_pos_ned_m).all(axis=1)

@@ -113,6 +113,8 @@ def test_bad_camera_options_exit_2_naming_the_option(capsys: Any) -> None:
     assert len(err) == 1 and "[--frames]" in err[0]
     assert sitl_main(["camera", "--target", "udpout:10.0.0.9:14540"]) == 2
     assert "[--target]" in capsys.readouterr().err
+    assert sitl_main(["rosflight", "--truth", "udpout:127.0.0.1:19410"]) == 2
+    assert "[--truth] only the px4 vehicle" in capsys.readouterr().err
 
 
 # -- the component against the emulation ----------------------------------------------------
