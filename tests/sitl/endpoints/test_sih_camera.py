@@ -270,3 +270,66 @@ async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_mod
            math.sqrt(statistics.fmean(r * r for r in raw)))
     report("pad camera on PX4 SIH: forward bias from PX4's pitch / sigma",
            statistics.fmean(raw[0::3]))
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def now(self) -> float:
+        return self.t
+
+    async def sleep_until(self, t_s: float) -> None:
+        await asyncio.sleep(0)
+
+
+async def test_truth_channel_begin_outcome_and_staleness(free_port: Any, wait: Any) -> None:
+    """Both ends of the JSON channel: a begin is acted on once per (session, episode) though
+    re-sent; the outcome belongs to the episode it was measured in; old truth is None."""
+    from aerolearn.core.types import LandingOutcome
+    from aerolearn.links.mavlink_target import parse_udp_url
+    from sitl.endpoints.sih_channel import ChannelServer, PadTruthClient
+
+    port = free_port()
+    begins: list[dict[str, Any]] = []
+    server = ChannelServer(parse_udp_url(f"udpin:127.0.0.1:{port}"), begins.append)
+    await server.open()
+    clock = _Clock()
+    client = PadTruthClient(parse_udp_url(f"udpout:127.0.0.1:{port}"), clock, stale_s=0.5)
+    v = VehicleTruth(0.0, (1.0, 2.0, -1.5), (0.2, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                     (0.0, 0.0, 0.0))
+    landed = LandingOutcome(True, True, 0.1, -0.05, 0.112, 0.3, 9.0, "touchdown", True)
+    pad = PadConfig(height_m=0.0)
+
+    async def publishing() -> None:
+        while True:
+            out = landed if begins and server.session == client.session else None
+            server.publish(len(begins), v, pad, (0.0, 0.0, 0.0, 0.0), out)
+            await asyncio.sleep(0.02)
+
+    task = asyncio.create_task(publishing())
+    try:
+        opening = asyncio.create_task(client.open(timeout_s=5.0))
+        await wait(lambda: bool(server.subscribers), 5.0, "the client's hello")
+        await opening
+        t = client.truth()
+        assert t is not None and t.pos_ned_m == pytest.approx((1.0, 2.0, -1.5))
+        assert t.pad_rel_heading_m == pytest.approx((-1.0, -2.0, 1.5))  # pad below, yaw 0
+        assert client.outcome is None  # no episode begun by this client yet
+        await client.begin(seed=3, pad=PadConfig(motion="line", speed_mps=0.2))
+        assert len(begins) == 1 and begins[0]["seed"] == 3
+        assert begins[0]["pad"]["motion"] == "line"
+        again = {"op": "begin", "session": client.session, "episode": client.episode,
+                 "seed": 3, "pad": None}
+        server._on_json(again, ("127.0.0.1", 9))  # a re-sent begin: acted on once only
+        assert len(begins) == 1
+        await wait(lambda: client.outcome is not None, 5.0, "the outcome")
+        assert client.outcome == landed
+        task.cancel()
+        await asyncio.sleep(0.1)
+        clock.t += 0.6  # no sample since: the pilot must not see a frozen world
+        assert client.truth() is None
+    finally:
+        task.cancel()
+        client.close()
+        server.close()
