@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice, check_positive
+from aerolearn.core.config import check_choice, check_positive, check_range, check_unit_limit
 from aerolearn.core.types import (
     LandingOutcome,
     StartPose,
@@ -61,6 +61,8 @@ class TruthConfig:
         parse_udp_url(self.url, key="url")
         for key in ("connect_timeout_s", "begin_timeout_s", "stale_s", "outcome_wait_s"):
             check_positive(key, getattr(self, key))
+            check_unit_limit(key, getattr(self, key))
+        check_range("stale_s", self.stale_s, None, 5.0, "s; older truth is no view of the flight")
 
 
 class EstimateErrors:

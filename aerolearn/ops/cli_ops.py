@@ -33,9 +33,9 @@ def register_service(sub: Any) -> None:
                      help="data dir on persistent storage (default: /var/lib/aerolearn, "
                      "with --user ~/.local/share/aerolearn)")
     ins.add_argument("--print", action="store_true", dest="print_only",
-                     help="print the unit to stdout and write nothing")
+                     help="print the unit to stdout and write nothing (default: install it)")
     ins.add_argument("--user", action="store_true",
-                     help="a unit for `systemctl --user` (~/.config/systemd/user)")
+                     help="a unit for `systemctl --user` (~/.config/systemd/user; default: a system unit)")
     ins.add_argument("--run-as", default=None, metavar="ACCOUNT",
                      help="system unit: run the daemon as this account (default: root)")
     ins.add_argument("--unit-dir", default=None,
@@ -56,15 +56,15 @@ def register_dataset_tools(ds_sub: Any) -> None:
     ex.add_argument("--lerobot", required=True, metavar="OUT",
                     help="write a LeRobotDataset v3.0 folder here (must not exist)")
     ex.add_argument("--task", default="land on the pad",
-                    help="task text of every episode (default: %(default)r)")
+                    help="task text of every episode (default: %(default)s)")
     ex.add_argument("dataset", help="a dataset folder written by the daemon")
     de = ds_sub.add_parser("delete", help="delete one episode from a dataset")
-    de.add_argument("dataset")
+    de.add_argument("dataset", help="a dataset folder written by the daemon")
     de.add_argument("episode", type=int, help="episode index (see `dataset info`)")
     me = ds_sub.add_parser("merge", help="merge datasets A and B into a new dataset OUT")
     me.add_argument("out", help="new dataset folder (must not exist)")
-    me.add_argument("a")
-    me.add_argument("b")
+    me.add_argument("a", help="first dataset (its episodes come first)")
+    me.add_argument("b", help="second dataset (renumbered after A's)")
 
 
 def handles(args: argparse.Namespace) -> bool:

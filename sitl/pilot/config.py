@@ -109,6 +109,8 @@ class PilotConfig:
                 check_positive(f.name, v)
             check_range(f.name, v, 0.0, _most(f.name), "a human pilot's scale for this unit")
         check_range("stick_noise", self.stick_noise, 0.0, 0.5)
+        check_range("position_integral_1_s2", self.position_integral_1_s2, 0.0, 5.0,
+                    "a person's trim: faster than this is no longer a slow correction")
         check_range("position_bias_ne_m", math.hypot(*self.position_bias_ne_m), 0.0, 1.0)
         check_range("pad_velocity_feedforward", self.pad_velocity_feedforward, 0.0, 1.5)
         check_range("abort_radius_m", self.abort_radius_m, self.align_radius_m, None)

@@ -74,4 +74,5 @@ class RosflightLinkConfig:
         check_choice("dialect", self.dialect, ("auto", "1", "2"))
         check_range("offboard_rate_hz", self.offboard_rate_hz, 20.0, 400.0)
         check_positive("param_timeout_s", self.param_timeout_s)
+        check_range("param_timeout_s", self.param_timeout_s, None, 30.0, "s")
         check_choice("hold_action", self.hold_action, ("rc", "hover"))

@@ -109,7 +109,7 @@ def _refused(name: str, key: str, value: Any) -> ConfigError:
 
 
 def test_the_sweep_covers_every_section_of_every_shipped_config() -> None:
-    assert len(SHIPPED) == 4
+    assert len(SHIPPED) == 6
     keys = {k for _, k, _ in MUTATIONS}
     for table in ("run", "policy", "trainer", "cue_levels", "cues", "gamepad", "arbiter",
                   "envelope", "telemetry", "journal", "pilot", "session", "link.sim.sensors",

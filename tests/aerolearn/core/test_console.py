@@ -36,7 +36,7 @@ h.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
 logging.getLogger().addHandler(h)
 log = logging.getLogger("aerolearn.link")
 live = LiveStatus(sys.stderr, rate_hz=1e9)
-sink = TerminalCueSink(CueConfig(type="terminal", terminal_rate_hz=1e9), stream=sys.stderr)
+sink = TerminalCueSink(CueConfig(type="terminal", terminal_rate_hz=100.0), stream=sys.stderr)
 for i in range(200):
     cue = CueState(leds=i % 4, n_leds=3, buzzer=i % 7 == 0, uncertainty=0.001 * i)
     s = Sample(t_s=0.02 * i, episode_index=3, frame_index=i, kind=EpisodeKind.AUTONOMOUS,
