@@ -35,7 +35,8 @@ def register_service(sub: Any) -> None:
     ins.add_argument("--print", action="store_true", dest="print_only",
                      help="print the unit to stdout and write nothing (default: install it)")
     ins.add_argument("--user", action="store_true",
-                     help="a unit for `systemctl --user` (~/.config/systemd/user; default: a system unit)")
+                     help="a unit for `systemctl --user` (~/.config/systemd/user; "
+                     "default: a system unit)")
     ins.add_argument("--run-as", default=None, metavar="ACCOUNT",
                      help="system unit: run the daemon as this account (default: root)")
     ins.add_argument("--unit-dir", default=None,
