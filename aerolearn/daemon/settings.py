@@ -156,9 +156,14 @@ class SessionConfig:
     moving_interventions: int = 3
     moving_speed_mps: float = 0.25
     live_status: bool = True
+    baselines: tuple[str, ...] = ()  # also fly these after the static session (pid, lqr, mrac)
 
     def __post_init__(self) -> None:
         check_range("starts_seed", self.starts_seed, 0, None, "seeds are non-negative")
+        unknown = sorted(set(self.baselines) - {"pid", "lqr", "mrac"})
+        if unknown:
+            raise ConfigError("baselines", f"got {unknown}; allowed: pid, lqr, mrac",
+                              value=list(self.baselines))
         lo = {"demos": 1}
         for key, most in STARTS_AVAILABLE.items():
             check_range(key, getattr(self, key), lo.get(key, 0), most,

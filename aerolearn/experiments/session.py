@@ -90,6 +90,11 @@ def static_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
         phases.append(
             Phase("rai", EpisodeKind.AUTONOMOUS, tuple(st.rollouts[: s.rollouts]), "off", pad=pad)
         )
+    phases += [  # [session] baselines: the classical controllers from the same rollout starts
+        Phase(n, EpisodeKind.BASELINE, tuple(st.rollouts[: s.rollouts]), "off", controller=n,
+              pad=pad)
+        for n in s.baselines
+    ]
     return phases
 
 
