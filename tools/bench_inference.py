@@ -5,7 +5,7 @@ Times, in the same run and on the same weights and state:
   * anchor 1: a per-pass Python loop over the torch net in train mode (few reps: ~0.1 s each);
   * anchor 2: one batched torch forward, the state repeated T times, dropout active;
   * the off-tick cost of refreshing the mask bank.
-Prints median and p99 per row, ratios to both anchors, and the DESIGN.md §8 budget.
+Prints median and p99 per row, ratios to both anchors, and the docs/design.md §8 budget.
 
     OMP_NUM_THREADS=1 .venv/bin/python tools/bench_inference.py [--reps 5000]
 """

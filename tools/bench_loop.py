@@ -1,6 +1,6 @@
 """Control-tick latency at 50 Hz in real time, with and without the trainer training.
 
-DESIGN.md §8 budget: tick (state in → setpoint out) p99 ≤ 2 ms and no missed ticks over
+docs/design.md §8 budget: tick (state in → setpoint out) p99 ≤ 2 ms and no missed ticks over
 5 minutes with the trainer running. Steps:
 
 1. lockstep (fast): 10 simulated demonstrations + the first training → a data dir, then
@@ -70,7 +70,7 @@ def _lockstep_demos(cfg: AppConfig, root: Path) -> dict[str, float]:
 
 def _replicated(buf: ReplayBuffer, target: int) -> ReplayBuffer:
     """The buffer's episodes copied until it holds about ``target`` human samples (what the
-    trainer trains on), so every refresh is the DESIGN.md §8 size."""
+    trainer trains on), so every refresh is the docs/design.md §8 size."""
     out = ReplayBuffer(buf.state_dim)
     cols = buf.columns()
     reps = max(1, round(target / max(1, buf.human_count)))
@@ -297,7 +297,7 @@ def main() -> int:
                 f"{60 * ref['missed'] / ref['wall_s']:.1f}"
             )
     print(
-        "budget (DESIGN.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
+        "budget (docs/design.md §8): tick p99 ≤ 2 ms, no missed ticks over 5 min with the trainer "
         f"running → p99 {loaded['lat_p99']:.3f} ms, missed {loaded['missed']:.0f}"
     )
     return 0

@@ -2,7 +2,7 @@
 
 Measures the time from "intervention ended" (X, Y and the flying model handed to
 ``BackgroundTrainer.train``) to new, validated weights back in the parent, for 10 epochs
-on 20k samples (DESIGN.md §8 budget: ≤ 3 s), median of a few runs on one warm worker.
+on 20k samples (docs/design.md §8 budget: ≤ 3 s), median of a few runs on one warm worker.
 Anchor, same run: the same fit + validate in-process. While the trainer works, a 50 Hz
 asyncio ticker measures how late the event loop wakes (the tick must not starve).
 

@@ -3,7 +3,7 @@
 Each figure is the median of several runs and is printed next to an anchor measured in the
 same run on the same machine — a minimal point-mass loop at 500 Hz (plain floats for the
 scalar figure, numpy for the batched one) — so a slow or busy machine shows up in the
-anchor too. Budget (DESIGN.md §8): ≥ 200× real time for one vehicle at 500 Hz with every
+anchor too. Budget (docs/design.md §8): ≥ 200× real time for one vehicle at 500 Hz with every
 effect on; ≥ 1000 vehicles in one vectorised step.
 
 Usage: python tools/bench_sitl.py [--runs 5] [--sim-s 20]

@@ -1,7 +1,7 @@
 """Companion-side velocity/altitude controller of the ROSFlight path (REEF-style).
 
 ROSFlight offboard takes roll / pitch / yaw rate / throttle; velocity and altitude control
-is the companion's job (DESIGN.md §5). This is the paper's REEF layer (uf-reef-avl
+is the companion's job (docs/design.md §5). This is the paper's REEF layer (uf-reef-avl
 reef_control + reef_adaptive_control), written from its published description:
 
 Cascaded PIDs (pidcore.Pid: dirty derivative tau = 0.15 s, derivative on measurement,
@@ -115,7 +115,7 @@ class ReefMracConfig:
 
 @dataclass(frozen=True, slots=True)
 class ReefConfig:
-    """REEF velocity/altitude controller (DESIGN.md §5 defaults)."""
+    """REEF velocity/altitude controller (docs/design.md §5 defaults)."""
 
     u: PidGains = field(default_factory=lambda: PidGains(0.3, 0.025, 0.0))
     v: PidGains = field(default_factory=lambda: PidGains(0.34, 0.03, 0.005))

@@ -131,7 +131,7 @@ NAN3: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 @dataclass(frozen=True, slots=True)
 class Sample:
-    """One control tick as recorded in the replay buffer and the journal (DESIGN.md §3).
+    """One control tick as recorded in the replay buffer and the journal (docs/design.md §3).
 
     Absent values are NaN (no human input on a policy tick, no policy output on a human
     tick, no ground truth outside the SITL). ``state`` is the policy input vector.

@@ -27,7 +27,7 @@ from aerolearn.learning.policy_runtime import PolicyRuntime
 
 def pin_threads(n: int) -> None:
     """One BLAS/torch thread by default: on 2 cores more threads made the batched forward
-    ~6× slower (DESIGN.md §8), and the trainer process needs the other core."""
+    ~6× slower (docs/design.md §8), and the trainer process needs the other core."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, str(n))
     import torch

@@ -98,7 +98,7 @@ def make_sample(
     decision: Decision, est: Estimate | None, cue: CueState, version: int,
     truth: tuple[Vec3, Vec3] | None,
 ) -> Sample:
-    """The record of one tick (DESIGN.md §3); NaN where a value does not exist."""
+    """The record of one tick (docs/design.md §3); NaN where a value does not exist."""
     veh_m, pad_m = truth if truth is not None else (NAN3, NAN3)
     return Sample(
         t_s=now_s, episode_index=ep.index, frame_index=ep.ticks, kind=ep.spec.kind,

@@ -145,7 +145,7 @@ class CueLevelsConfig:
 
 @dataclass(frozen=True)
 class SessionConfig:
-    """``[session]``: the SITL episode plan (DESIGN.md §9)."""
+    """``[session]``: the SITL episode plan (docs/design.md §9)."""
 
     demos: int = 10
     rollouts: int = 6

@@ -1,6 +1,6 @@
 """``aerolearn experiment paper``: the paper's protocol in lockstep SITL, over several seeds.
 
-Per seed (DESIGN.md §9), all through the daemon with the simulated pilot:
+Per seed (docs/design.md §9), all through the daemon with the simulated pilot:
 
 static pad   demonstrations (10) → 30 epochs → "Rollout" (6 other starts) → cue-driven
              interventions (4 starts, 30-epoch Policy Update after each) → "R.A.I." (same 6)

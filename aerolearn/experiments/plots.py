@@ -1,4 +1,4 @@
-"""The experiment's figures, redrawn from its stored episodes (DESIGN.md §9, paper's figures).
+"""The experiment's figures, redrawn from its stored episodes (docs/design.md §9, paper's figures).
 
 Reads every finished seed (``DIR/seed_XXX`` with ``done.json``): ``episodes.csv`` and the
 Parquet episodes under ``dataset/``; writes into ``DIR``:

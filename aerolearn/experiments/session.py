@@ -2,7 +2,7 @@
 
 A *phase* is a group of episodes flown the same way (demonstrations, pure rollouts,
 rollouts with cue-driven interventions, baselines), optionally followed by training.
-:func:`static_protocol` is Algorithm 1 on a static pad (DESIGN.md §9): 10 demonstrations →
+:func:`static_protocol` is Algorithm 1 on a static pad (docs/design.md §9): 10 demonstrations →
 30 epochs → rollouts from 6 other starts → interventions from 4 starts, a Policy Update
 of ``intervention_epochs`` (30, Algorithm 1's n_max) after each intervention episode with
 new human samples → rollouts again.

@@ -5,7 +5,7 @@ and ``meta.json`` (architecture, feature spec, normaliser, version, creation tim
 training-data summary, metrics and the sha256 of the tensor file). Loading refuses, with
 a :class:`~aerolearn.core.errors.CheckpointError` naming the cause, anything truncated,
 garbled, hash-mismatched, non-finite or built for another architecture or feature spec
-(DESIGN.md §6, §7).
+(docs/design.md §6, §7).
 
 :class:`PolicyStore` writes version ``vNNNNNN`` into a temporary directory, fsyncs it,
 renames it into place with ``os.replace`` (atomic) and fsyncs the parent, so a crash

@@ -1,4 +1,4 @@
-"""The policy's input and output vectors (paper §Methodology; DESIGN.md §2).
+"""The policy's input and output vectors (paper §Methodology; docs/design.md §2).
 
 Inputs: the pad relative to the vehicle in the heading frame (x forward, y right, metres),
 the vehicle's global yaw, and the estimated altitude. Outputs are the operator's gamepad

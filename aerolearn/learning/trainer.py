@@ -2,7 +2,7 @@
 
 Why a process, not a thread: the training loop is Python-level (one optimiser step per
 64-sample batch), so a thread would hold the GIL for most of every 5 ms switch interval and
-wreck the 50 Hz tick's p99 ≤ 2 ms budget (DESIGN.md §8). One worker, started with the
+wreck the 50 Hz tick's p99 ≤ 2 ms budget (docs/design.md §8). One worker, started with the
 ``spawn`` context (no forked copy of the event loop, its sockets or its threads), one torch
 thread and one BLAS thread inside (environment set for the child at start), optionally
 niced. It is warmed at start — torch imported and a tiny fit run — so the first refresh

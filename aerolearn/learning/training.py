@@ -3,7 +3,7 @@
 Pure and synchronous: no asyncio, no files. :mod:`aerolearn.learning.trainer` runs it in a worker
 process.
 
-Interpretation choices (DESIGN.md §2):
+Interpretation choices (docs/design.md §2):
 
 * An *epoch* is one full pass over the training split of D, in a fresh random order, in
   mini-batches of 64 (the last batch may be smaller). Algorithm 1 increments its "epoch"

@@ -2,7 +2,7 @@
 
 The paper samples the policy T = 1000 times per tick with dropout active; the mean is the
 action, the per-axis standard deviation the uncertainty. A per-pass loop in torch costs
-~88 ms (DESIGN.md §8). This estimator gets the same numbers in ~0.35 ms on one core:
+~88 ms (docs/design.md §8). This estimator gets the same numbers in ~0.35 ms on one core:
 
 * The input normaliser is folded into the first layer and the output normaliser into the
   last, so the passes run directly in physical units.
@@ -38,14 +38,14 @@ same ~2 % size, well below the spacing of the cue thresholds. Calibrating the th
 with :meth:`estimate_batch` on the same bank keeps calibration and runtime consistent.
 
 Std uses ddof=1 (torch's ``std`` default); the scalar uncertainty is the sum of the
-per-axis variances of forward, right and down velocity (DESIGN.md §2), in (m/s)².
+per-axis variances of forward, right and down velocity (docs/design.md §2), in (m/s)².
 
 Threads: :func:`pin_threads` sets torch to one thread and limits BLAS to one thread via
 ``threadpoolctl`` when it is importable. It is not installed here, so BLAS threading is
 fixed by the environment at numpy import: set ``OPENBLAS_NUM_THREADS=1`` (and
 ``OMP_NUM_THREADS=1``, ``MKL_NUM_THREADS=1``) before the process starts, as the Makefile,
 tests and benchmarks do. Multi-threaded BLAS on these small matrices was ~6× slower on
-the 2-core target (DESIGN.md §8).
+the 2-core target (docs/design.md §8).
 
 Not re-entrant: :meth:`estimate` reuses preallocated buffers and belongs to one caller
 (the tick). :meth:`estimate_batch` allocates its own, so it may run in an executor (in

@@ -7,7 +7,7 @@ all need them, and ``aerolearn`` must not import ``sitl``:
   MAVLink through a pymavlink codec (``MAVLink`` object of any generated dialect). Each
   datagram is parsed on its own (the parser is reset first), so a torn or corrupt packet
   never spoils the next one; malformed datagrams and unknown message ids are counted.
-  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (DESIGN.md §7).
+  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (docs/design.md §7).
 * pure frame conversions from a LANDING_TARGET to the policy's heading frame:
   ``MAV_FRAME_BODY_FRD`` (a camera on the vehicle: de-rotated by roll and pitch) and
   ``MAV_FRAME_LOCAL_NED`` (an absolute pad position, as a mocap system or the towing

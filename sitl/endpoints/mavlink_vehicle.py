@@ -1,6 +1,6 @@
 """A PX4-like MAVLink 2 vehicle around the SITL simulator, paced against the wall clock.
 
-What MAVSDK, MAVProxy and QGroundControl need from a PX4 autopilot (DESIGN.md §5), on two
+What MAVSDK, MAVProxy and QGroundControl need from a PX4 autopilot (docs/design.md §5), on two
 UDP connections (the companion's and a ground station's, both loopback by default):
 HEARTBEAT with PX4 custom modes, ATTITUDE(_QUATERNION), LOCAL_POSITION_NED,
 GLOBAL_POSITION_INT, HIGHRES_IMU, DISTANCE_SENSOR (downward range = altitude above the

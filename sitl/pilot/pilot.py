@@ -1,4 +1,4 @@
-"""Simulated expert pilot: produces the same signals as a gamepad (DESIGN.md §4).
+"""Simulated expert pilot: produces the same signals as a gamepad (docs/design.md §4).
 
 The pilot watches the *ground truth* the way a person watches the vehicle: late
 (``perception_delay_s``) and with slowly wandering errors (Ornstein–Uhlenbeck noise on the

@@ -1,4 +1,4 @@
-"""Seeded episode start poses around the pad (DESIGN.md §9).
+"""Seeded episode start poses around the pad (docs/design.md §9).
 
 The paper flies its demonstrations, rollouts and interventions from distinct take-off
 spots around the pad. :func:`ring_starts` draws starts uniformly from an annulus around
