@@ -68,7 +68,8 @@ def _parser() -> Parser:
     sitl.add_argument("what", choices=["demo"], help="the pilot demo (a pygame window)")
 
     exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
-    exp.add_argument("which", choices=["paper"], help="the experiment to run")
+    exp.add_argument("which", choices=["paper", "uncertainty"],
+                     help="the experiment to run (uncertainty: its own options, see --help)")
     exp.add_argument("--seeds", type=int_in(1, 100), default=5,
                      help="number of seeds, 1..100 (seeds 0..N-1; finished ones are kept)")
     exp.add_argument("--out", default="runs/paper", help="output folder")
@@ -110,6 +111,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from sitl.endpoints.cli import main as endpoint_main  # its own option parser
 
         return int(endpoint_main(argv[1:]) or 0)
+    if argv[:2] == ["experiment", "uncertainty"]:  # its own options: `... uncertainty --help`
+        from aerolearn.experiments.uncertainty_report import main as uncertainty_main
+
+        try:
+            return uncertainty_main(argv[2:])
+        except AerolearnError as exc:
+            return print_error("aerolearn", exc)
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (0) or a one-line parse error (2)

@@ -54,6 +54,10 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.daemon.settings": (*AEROLEARN_LOW, "aerolearn.daemon", *SITL_PILOT,
                                   "sitl.world.starts"),
     "aerolearn.experiments": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon", *SITL_SIM),
+    # the uncertainty report's reference action: the simulated demonstrator's strategy
+    "aerolearn.experiments.uncertainty_data": ("=aerolearn", *AEROLEARN_LOW, "aerolearn.daemon",
+                                               "aerolearn.experiments",
+                                               *SITL_SIM, *SITL_PILOT),
     # operating the daemon (service unit, logging, the dataset tools' CLI): above the data
     "aerolearn.ops": ("=aerolearn", CORE, "aerolearn.data"),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),

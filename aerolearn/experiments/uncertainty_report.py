@@ -1,0 +1,330 @@
+"""``aerolearn experiment uncertainty``: does the uncertainty predict failure, and do the cues?
+
+Flies the session's demo-trained (v1) and R.A.I. (newest) policies from N seeded starts,
+scores the visited states with every predictor of :mod:`aerolearn.experiments.uncertainty_data`
+and writes ``report.md``, ``metrics.csv``, ``episodes.csv`` and ``roc.png`` into ``--out``:
+
+* AUROC of the per-episode max and mean score for *bad* = not landed, off the pad or
+  r > 15 cm (:func:`~aerolearn.experiments.uncertainty_metrics.auroc`);
+* Spearman ρ between the per-tick score and the per-tick action error against the simulated
+  demonstrator, pooled over all scored ticks and averaged within episodes;
+* the cue's false-alarm rate (asks on a good episode) and miss rate (silent on a bad one) at
+  the thresholds calibrated on the demonstrations — the rollouts are unsupervised, so each is
+  the counterfactual "what if nobody had taken over" of the same start — with the start
+  transient counted and suppressed (the first ``ignore_before_s``), the share of ticks the
+  cue is on and the share of large-error ticks (top decile of the action error) it covers.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from aerolearn.cues.levels import CueThresholds, calibrate
+from aerolearn.daemon.settings import AppConfig
+from aerolearn.experiments.uncertainty_data import (
+    Rollouts,
+    Scorer,
+    Session,
+    distance_scorer,
+    ensemble_scorer,
+    fly_scored,
+    load_session,
+    mc_scorer,
+    speed_scorer,
+    train_ensemble,
+    training_rows,
+)
+from aerolearn.experiments.uncertainty_metrics import (
+    auroc,
+    cue_rates,
+    replay_cue,
+    roc_points,
+    spearman,
+    within_spearman,
+)
+from aerolearn.learning.checkpoint import Checkpoint
+
+PREDICTORS = ("mc_bank", "mc_fresh", "ensemble", "distance", "speed")
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """How much to fly and sample (the CLI's options)."""
+
+    n: int = 300  # starts per policy
+    seed: int = 1  # seed of the starts (the session's own use seed 0's paper_starts)
+    every: int = 5  # score every k-th tick (10 Hz at 50 Hz)
+    samples: int = 1000  # MC-dropout passes T
+    members: int = 5  # ensemble size
+    ensemble_epochs: int = 0  # 0: the session's epochs per version
+    ignore_before_s: float = 2.0  # start transient suppressed in the second cue rates
+    large_error_quantile: float = 0.9
+    max_episode_s: float = 0.0  # 0: the config's [link.sim] max_episode_s
+
+    def __post_init__(self) -> None:
+        from aerolearn.core.config import check_range
+
+        check_range("--n", self.n, 2, 1_000_000)
+        check_range("--every", self.every, 1, 1000)
+        check_range("--samples", self.samples, 2, 100_000)
+        check_range("--members", self.members, 2, 100)
+        check_range("--ensemble-epochs", self.ensemble_epochs, 0, 100_000)
+
+
+@dataclass
+class Scored:
+    """One predictor's scores on one policy's rollouts."""
+
+    policy: str
+    predictor: str
+    rollouts: Rollouts
+    u: np.ndarray  # per scored tick
+    thresholds: CueThresholds
+
+    def per_episode(self, fn: str) -> np.ndarray:
+        n = len(self.rollouts.bad)
+        out = np.full(n, np.nan)
+        for e in range(n):
+            m = self.rollouts.episode == e
+            if m.any():
+                out[e] = self.u[m].max() if fn == "max" else self.u[m].mean()
+        return out
+
+
+def _predictors(session: Session, ck: Checkpoint, cfg: AppConfig, rc: ReportConfig,
+                cache: dict[int, Scorer]) -> dict[str, Scorer]:
+    if ck.version not in cache:
+        cache[ck.version] = ensemble_scorer(train_ensemble(
+            session, ck, cfg, members=rc.members, seed=cfg.trainer.seed + 1,
+            epochs=rc.ensemble_epochs or None))
+    n = training_rows(session, ck)
+    return {
+        "mc_bank": mc_scorer(ck.model, rc.samples, "bank", cfg.policy.seed + ck.version),
+        "mc_fresh": mc_scorer(ck.model, rc.samples, "fresh", cfg.policy.seed + ck.version),
+        "ensemble": cache[ck.version],
+        "distance": distance_scorer(session.human_x[:n], ck.model),
+        "speed": speed_scorer(ck.model),
+    }
+
+
+def _thresholds(session: Session, v1: Checkpoint, cfg: AppConfig, rc: ReportConfig,
+                cache: dict[int, Scorer]) -> dict[str, CueThresholds]:
+    """Each predictor's thresholds from v1 on the demonstration states (daemon's recipe)."""
+    step = max(1, len(session.demo_x) // 1500)
+    x, ep = session.demo_x[::step], session.demo_episode[::step]
+    preds = _predictors(session, v1, cfg, rc, cache)
+    preds["distance"] = distance_scorer(session.demo_x, v1.model, session.demo_episode)
+    lv = cfg.cue_levels
+    return {k: calibrate(p(x, ep), lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
+            for k, p in preds.items()}
+
+
+def run_report(data_dir: Path, cfg: AppConfig, rc: ReportConfig,
+               log: bool = True) -> list[Scored]:
+    """Fly, score and return every (policy, predictor) pair (see the module docstring)."""
+    from sitl.sim import SimConfig
+    from sitl.world.starts import ring_starts
+
+    session = load_session(data_dir, cfg)
+    sim = getattr(cfg.link, "sim", None) or SimConfig()
+    if rc.max_episode_s > 0:
+        sim = replace(sim, max_episode_s=rc.max_episode_s)
+    v1, newest = session.versions[0], session.versions[-1]
+    roles = {f"demo v{v1.version}": v1}
+    if newest.version != v1.version:
+        roles[f"R.A.I. v{newest.version}"] = newest
+    cache: dict[int, Scorer] = {}
+    t0 = time.perf_counter()
+    thresholds = _thresholds(session, v1, cfg, rc, cache)
+    starts = ring_starts(rc.seed, rc.n)
+    out: list[Scored] = []
+    for name, ck in roles.items():
+        ro = fly_scored(ck.model, ck, sim, starts, seed=rc.seed, envelope=cfg.envelope,
+                        pilot=cfg.pilot, tick_hz=cfg.run.tick_hz, every=rc.every)
+        if log:
+            print(f"  {name}: {len(ro.bad)} episodes, {int(ro.bad.sum())} bad, "
+                  f"{len(ro.x)} scored ticks ({time.perf_counter() - t0:.0f} s)", flush=True)
+        for pname, scorer in _predictors(session, ck, cfg, rc, cache).items():
+            out.append(Scored(name, pname, ro, scorer(ro.x, ro.episode), thresholds[pname]))
+        if log:
+            print(f"  {name}: scored ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return out
+
+
+def metrics_row(s: Scored, cfg: AppConfig, rc: ReportConfig) -> dict[str, float | str | int]:
+    """Every figure of one (policy, predictor) pair."""
+    ro, err = s.rollouts, s.rollouts.action_error
+    large = err > np.quantile(err, rc.large_error_quantile)
+    row: dict[str, float | str | int] = {
+        "policy": s.policy, "predictor": s.predictor, "episodes": len(ro.bad),
+        "bad": int(ro.bad.sum()), "auroc_max": auroc(s.per_episode("max"), ro.bad),
+        "auroc_mean": auroc(s.per_episode("mean"), ro.bad),
+        "spearman_tick": spearman(s.u, err),
+        "spearman_within": within_spearman(s.u, err, ro.episode)}
+    for tag, skip in (("", 0.0), ("_late", rc.ignore_before_s)):
+        asked, on = _cue(s, cfg, skip)
+        rates = cue_rates(asked, ro.bad, on, large)
+        row |= {f"false_alarm{tag}": rates.false_alarm, f"miss{tag}": rates.miss,
+                f"cue_on{tag}": rates.on_share, f"large_err_covered{tag}":
+                rates.large_error_covered}
+    return row
+
+
+def _cue(s: Scored, cfg: AppConfig, skip_s: float) -> tuple[np.ndarray, np.ndarray]:
+    ro = s.rollouts
+    asked = np.zeros(len(ro.bad), dtype=bool)
+    on = np.zeros(len(s.u), dtype=bool)
+    for e in range(len(ro.bad)):
+        m = ro.episode == e
+        if not m.any():
+            continue
+        rep = replay_cue(ro.t_s[m], s.u[m], s.thresholds, cfg.cue_levels.debounce,
+                         takeover_leds=cfg.pilot.takeover_leds,
+                         hold_s=cfg.pilot.takeover_leds_hold_s, ignore_before_s=skip_s)
+        asked[e], on[m] = rep.asked, rep.on
+    return asked, on
+
+
+def write_report(scored: list[Scored], out: Path, cfg: AppConfig, rc: ReportConfig,
+                 source: str) -> list[dict[str, float | str | int]]:
+    """report.md, metrics.csv, episodes.csv and roc.png into ``out``; returns the rows."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [metrics_row(s, cfg, rc) for s in scored]
+    _csv(out / "metrics.csv", rows)
+    _csv(out / "episodes.csv", _episode_rows(scored))
+    _figure(scored, out / "roc.png")
+    (out / "report.md").write_text(_markdown(rows, rc, source))
+    return rows
+
+
+def _csv(path: Path, rows: list[dict[str, float | str | int]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in r.items()}
+                    for r in rows)
+
+
+def _episode_rows(scored: list[Scored]) -> list[dict[str, float | str | int]]:
+    rows: dict[tuple[str, int], dict[str, float | str | int]] = {}
+    for s in scored:
+        mx, mean = s.per_episode("max"), s.per_episode("mean")
+        for e in range(len(s.rollouts.bad)):
+            r = rows.setdefault((s.policy, e), {
+                "policy": s.policy, "episode": e, "bad": int(s.rollouts.bad[e]),
+                "r_cm": float(s.rollouts.r_cm[e]), "ending": s.rollouts.reason[e]})
+            r[f"{s.predictor}_max"], r[f"{s.predictor}_mean"] = float(mx[e]), float(mean[e])
+    return list(rows.values())
+
+
+def _figure(scored: list[Scored], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    policies = list(dict.fromkeys(s.policy for s in scored))
+    fig, axes = plt.subplots(1, len(policies), figsize=(5.2 * len(policies), 4.6),
+                             squeeze=False)
+    for ax, pol in zip(axes[0], policies, strict=True):
+        for s in (s for s in scored if s.policy == pol):
+            score = s.per_episode("mean")
+            fpr, tpr = roc_points(score, s.rollouts.bad)
+            ax.plot(fpr, tpr, label=f"{s.predictor} ({auroc(score, s.rollouts.bad):.2f})")
+        ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls="--")
+        ax.set(title=f"{pol}: episode-mean score", xlabel="false-positive rate",
+               ylabel="true-positive rate (bad episodes)", xlim=(0, 1), ylim=(0, 1.01))
+        ax.legend(loc="lower right", fontsize=8, title="AUROC")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fmt(v: float | str | int) -> str:
+    if isinstance(v, float):
+        return "–" if math.isnan(v) else f"{v:.2f}"
+    return str(v)
+
+
+def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source: str) -> str:
+    cols = ["policy", "predictor", "episodes", "bad", "auroc_max", "auroc_mean",
+            "spearman_tick", "spearman_within", "false_alarm", "miss", "false_alarm_late",
+            "miss_late", "cue_on", "large_err_covered"]
+    lines = [
+        "# Uncertainty as a failure predictor", "",
+        f"Session: `{source}`. {rc.n} seeded ring starts (seed {rc.seed}) per policy, static "
+        f"pad, unsupervised, deterministic forward pass; every {rc.every}th tick scored; "
+        f"MC dropout T = {rc.samples}; ensemble of {rc.members} members "
+        f"({'the session' + chr(39) + 's' if not rc.ensemble_epochs else rc.ensemble_epochs}"
+        " epochs per version, other seeds). Bad = not landed, off the pad or r > 15 cm. "
+        "Cue: the daemon's debounced levels at thresholds calibrated on v1's scores of the "
+        "demonstration states, asking = buzzer or ≥ 3 LEDs for 1 s (the simulated "
+        "supervisor's rule); `_late` ignores the "
+        f"first {rc.ignore_before_s:g} s. Large error = top "
+        f"{1 - rc.large_error_quantile:.0%} of the per-tick action error.", "",
+        "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in rows]
+    lines += ["", "Best predictor by episode-mean AUROC:"]
+    for pol in dict.fromkeys(str(r["policy"]) for r in rows):
+        ok = [r for r in rows if r["policy"] == pol and not math.isnan(float(r["auroc_mean"]))]
+        if ok:
+            best = max(ok, key=lambda r: float(r["auroc_mean"]))
+            lines.append(f"- {pol}: **{best['predictor']}** ({float(best['auroc_mean']):.2f})")
+    lines += ["", "![ROC curves](roc.png)", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    """``aerolearn experiment uncertainty [options]`` (its own parser, as ``aerolearn sitl``)."""
+    from aerolearn.core.argparsing import Parser, float_in, int_in
+
+    p = Parser(prog="aerolearn experiment uncertainty", description=__doc__)
+    p.add_argument("--data-dir", required=True,
+                   help="a finished session's folder (dataset/ and policies/)")
+    p.add_argument("--out", default="runs/uncertainty", help="output folder (default: %(default)s)")
+    p.add_argument("--config", default="configs/sitl.toml",
+                   help="the session's configuration (default: %(default)s)")
+    p.add_argument("--n", type=int_in(2, 1_000_000), default=300, help="starts per policy")
+    p.add_argument("--seed", type=int_in(0), default=1, help="seed of the starts")
+    p.add_argument("--every", type=int_in(1, 1000), default=5, help="score every k-th tick")
+    p.add_argument("--samples", type=int_in(2, 100_000), default=1000, help="MC-dropout T")
+    p.add_argument("--members", type=int_in(2, 100), default=5, help="ensemble members")
+    p.add_argument("--ensemble-epochs", type=int_in(0, 100_000), default=0,
+                   help="epochs per training of each member (0: the session's)")
+    p.add_argument("--ignore-before", type=float_in(0.0, 60.0), default=2.0,
+                   help="seconds of start transient the _late cue rates ignore")
+    p.add_argument("--max-episode-s", type=float_in(0.0, 600.0), default=0.0,
+                   help="episode time limit (0: the config's)")
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return run_command(args.data_dir, args.out, args.config, ReportConfig(
+        n=args.n, seed=args.seed, every=args.every, samples=args.samples,
+        members=args.members, ensemble_epochs=args.ensemble_epochs,
+        ignore_before_s=args.ignore_before, max_episode_s=args.max_episode_s))
+
+
+def run_command(data_dir: str, out: str, config: str, rc: ReportConfig) -> int:
+    from aerolearn.core.config import check_writable_dir
+    from aerolearn.core.errors import AerolearnError
+    from aerolearn.daemon.settings import load_settings
+
+    root = Path(data_dir)
+    if not (root / "dataset").is_dir() or not (root / "policies").is_dir():
+        raise AerolearnError(f"--data-dir {data_dir}: needs dataset/ and policies/ "
+                             "(a folder `aerolearn run --data-dir` wrote)")
+    check_writable_dir("--out", Path(out))
+    cfg = load_settings(config, key="--config")
+    t0 = time.perf_counter()
+    print(f"aerolearn experiment uncertainty: {data_dir}, {rc.n} starts per policy", flush=True)
+    rows = write_report(run_report(root, cfg, rc), Path(out), cfg, rc, data_dir)
+    print((Path(out) / "report.md").read_text())
+    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s; outputs in {out}")
+    return 0
