@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerolearn.core.types import StartPose
 from aerolearn.cues.levels import CueThresholds, calibrate
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.experiments.uncertainty_data import (
@@ -66,6 +67,7 @@ class ReportConfig:
     ignore_before_s: float = 2.0  # start transient suppressed in the second cue rates
     large_error_quantile: float = 0.9
     max_episode_s: float = 0.0  # 0: the config's [link.sim] max_episode_s
+    cal_n: int = 100  # held-out autonomous calibration flights per policy (0: none)
 
     def __post_init__(self) -> None:
         from aerolearn.core.config import check_range
@@ -75,6 +77,7 @@ class ReportConfig:
         check_range("--samples", self.samples, 2, 100_000)
         check_range("--members", self.members, 2, 100)
         check_range("--ensemble-epochs", self.ensemble_epochs, 0, 100_000)
+        check_range("--cal-n", self.cal_n, 0, 1_000_000)
 
 
 @dataclass
@@ -85,15 +88,17 @@ class Scored:
     predictor: str
     rollouts: Rollouts
     u: np.ndarray  # per scored tick
-    thresholds: CueThresholds
+    thresholds: CueThresholds  # from v1 on the demonstration states
+    heldout: CueThresholds | None = None  # from this policy's held-out autonomous flights
 
     def per_episode(self, fn: str) -> np.ndarray:
+        """Per-episode max, mean or first (the start alone) of the scores."""
         n = len(self.rollouts.bad)
         out = np.full(n, np.nan)
         for e in range(n):
-            m = self.rollouts.episode == e
-            if m.any():
-                out[e] = self.u[m].max() if fn == "max" else self.u[m].mean()
+            u = self.u[self.rollouts.episode == e]
+            if len(u):
+                out[e] = u.max() if fn == "max" else u.mean() if fn == "mean" else u[0]
         return out
 
 
@@ -143,18 +148,32 @@ def run_report(data_dir: Path, cfg: AppConfig, rc: ReportConfig,
     t0 = time.perf_counter()
     thresholds = _thresholds(session, v1, cfg, rc, cache)
     starts = ring_starts(rc.seed, rc.n)
+    cal_starts = ring_starts(rc.seed + 1000, rc.cal_n) if rc.cal_n >= 2 else []
     out: list[Scored] = []
     for name, ck in roles.items():
-        ro = fly_scored(ck.model, ck, sim, starts, seed=rc.seed, envelope=cfg.envelope,
-                        pilot=cfg.pilot, tick_hz=cfg.run.tick_hz, every=rc.every)
+        def fly(st: list[StartPose], ck: Checkpoint = ck) -> Rollouts:
+            return fly_scored(ck.model, ck, sim, st, seed=rc.seed, envelope=cfg.envelope,
+                              pilot=cfg.pilot, tick_hz=cfg.run.tick_hz, every=rc.every)
+
+        ro, cal = fly(starts), fly(cal_starts) if cal_starts else None
         if log:
             print(f"  {name}: {len(ro.bad)} episodes, {int(ro.bad.sum())} bad, "
                   f"{len(ro.x)} scored ticks ({time.perf_counter() - t0:.0f} s)", flush=True)
         for pname, scorer in _predictors(session, ck, cfg, rc, cache).items():
-            out.append(Scored(name, pname, ro, scorer(ro.x, ro.episode), thresholds[pname]))
+            ho = None if cal is None else _heldout(scorer, cal, cfg, rc.ignore_before_s)
+            out.append(Scored(name, pname, ro, scorer(ro.x, ro.episode), thresholds[pname],
+                              ho))
         if log:
             print(f"  {name}: scored ({time.perf_counter() - t0:.0f} s)", flush=True)
     return out
+
+
+def _heldout(scorer: Scorer, cal: Rollouts, cfg: AppConfig, skip_s: float) -> CueThresholds:
+    """Thresholds at the same quantiles of the scores on held-out autonomous flights,
+    past the start transient (every episode of the batched fleet starts at t = 0)."""
+    u = scorer(cal.x, cal.episode)[cal.t_s >= skip_s]
+    lv = cfg.cue_levels
+    return calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
 
 
 def metrics_row(s: Scored, cfg: AppConfig, rc: ReportConfig) -> dict[str, float | str | int]:
@@ -165,10 +184,14 @@ def metrics_row(s: Scored, cfg: AppConfig, rc: ReportConfig) -> dict[str, float 
         "policy": s.policy, "predictor": s.predictor, "episodes": len(ro.bad),
         "bad": int(ro.bad.sum()), "auroc_max": auroc(s.per_episode("max"), ro.bad),
         "auroc_mean": auroc(s.per_episode("mean"), ro.bad),
+        "auroc_first": auroc(s.per_episode("first"), ro.bad),
         "spearman_tick": spearman(s.u, err),
         "spearman_within": within_spearman(s.u, err, ro.episode)}
-    for tag, skip in (("", 0.0), ("_late", rc.ignore_before_s)):
-        asked, on = _cue(s, cfg, skip)
+    cases = [("", 0.0, s.thresholds), ("_late", rc.ignore_before_s, s.thresholds)]
+    if s.heldout is not None:
+        cases.append(("_heldout", rc.ignore_before_s, s.heldout))
+    for tag, skip, th in cases:
+        asked, on = _cue(s, cfg, skip, th)
         rates = cue_rates(asked, ro.bad, on, large)
         row |= {f"false_alarm{tag}": rates.false_alarm, f"miss{tag}": rates.miss,
                 f"cue_on{tag}": rates.on_share, f"large_err_covered{tag}":
@@ -176,7 +199,8 @@ def metrics_row(s: Scored, cfg: AppConfig, rc: ReportConfig) -> dict[str, float 
     return row
 
 
-def _cue(s: Scored, cfg: AppConfig, skip_s: float) -> tuple[np.ndarray, np.ndarray]:
+def _cue(s: Scored, cfg: AppConfig, skip_s: float, th: CueThresholds,
+         ) -> tuple[np.ndarray, np.ndarray]:
     ro = s.rollouts
     asked = np.zeros(len(ro.bad), dtype=bool)
     on = np.zeros(len(s.u), dtype=bool)
@@ -184,7 +208,7 @@ def _cue(s: Scored, cfg: AppConfig, skip_s: float) -> tuple[np.ndarray, np.ndarr
         m = ro.episode == e
         if not m.any():
             continue
-        rep = replay_cue(ro.t_s[m], s.u[m], s.thresholds, cfg.cue_levels.debounce,
+        rep = replay_cue(ro.t_s[m], s.u[m], th, cfg.cue_levels.debounce,
                          takeover_leds=cfg.pilot.takeover_leds,
                          hold_s=cfg.pilot.takeover_leds_hold_s, ignore_before_s=skip_s)
         asked[e], on[m] = rep.asked, rep.on
@@ -252,10 +276,18 @@ def _fmt(v: float | str | int) -> str:
     return str(v)
 
 
+def _table(rows: list[dict[str, float | str | int]], cols: list[str]) -> list[str]:
+    return ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols),
+            *("| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in rows)]
+
+
 def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source: str) -> str:
-    cols = ["policy", "predictor", "episodes", "bad", "auroc_max", "auroc_mean",
-            "spearman_tick", "spearman_within", "false_alarm", "miss", "false_alarm_late",
-            "miss_late", "cue_on", "large_err_covered"]
+    score_cols = ["policy", "predictor", "episodes", "bad", "auroc_max", "auroc_mean",
+                  "auroc_first", "spearman_tick", "spearman_within"]
+    cue_cols = ["policy", "predictor", "false_alarm", "miss", "false_alarm_late", "miss_late",
+                "cue_on_late", "large_err_covered_late", "false_alarm_heldout",
+                "miss_heldout", "cue_on_heldout", "large_err_covered_heldout"]
+    cue_cols = [c for c in cue_cols if c in rows[0]]
     lines = [
         "# Uncertainty as a failure predictor", "",
         f"Session: `{source}`. {rc.n} seeded ring starts (seed {rc.seed}) per policy, static "
@@ -266,10 +298,14 @@ def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source
         "Cue: the daemon's debounced levels at thresholds calibrated on v1's scores of the "
         "demonstration states, asking = buzzer or ≥ 3 LEDs for 1 s (the simulated "
         "supervisor's rule); `_late` ignores the "
-        f"first {rc.ignore_before_s:g} s. Large error = top "
+        f"first {rc.ignore_before_s:g} s; `_heldout` calibrates each policy's thresholds at "
+        f"the same quantiles on {rc.cal_n} held-out unsupervised flights of its own (other "
+        f"starts, seed {rc.seed + 1000}, past the first {rc.ignore_before_s:g} s) and ignores "
+        "the start transient too. `auroc_first` scores only the first tick: what the start "
+        "alone tells. Large error = top "
         f"{1 - rc.large_error_quantile:.0%} of the per-tick action error.", "",
-        "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in rows]
+        *_table(rows, score_cols), "", "Cues (rates over episodes; `cue_on` over ticks):", "",
+        *_table(rows, cue_cols)]
     lines += ["", "Best predictor by episode-mean AUROC:"]
     for pol in dict.fromkeys(str(r["policy"]) for r in rows):
         ok = [r for r in rows if r["policy"] == pol and not math.isnan(float(r["auroc_mean"]))]
@@ -299,6 +335,8 @@ def main(argv: list[str]) -> int:
                    help="epochs per training of each member (0: the session's)")
     p.add_argument("--ignore-before", type=float_in(0.0, 60.0), default=2.0,
                    help="seconds of start transient the _late cue rates ignore")
+    p.add_argument("--cal-n", type=int_in(0, 1_000_000), default=100,
+                   help="held-out calibration flights per policy (0: none)")
     p.add_argument("--max-episode-s", type=float_in(0.0, 600.0), default=0.0,
                    help="episode time limit (0: the config's)")
     try:
@@ -308,7 +346,8 @@ def main(argv: list[str]) -> int:
     return run_command(args.data_dir, args.out, args.config, ReportConfig(
         n=args.n, seed=args.seed, every=args.every, samples=args.samples,
         members=args.members, ensemble_epochs=args.ensemble_epochs,
-        ignore_before_s=args.ignore_before, max_episode_s=args.max_episode_s))
+        ignore_before_s=args.ignore_before, max_episode_s=args.max_episode_s,
+        cal_n=args.cal_n))
 
 
 def run_command(data_dir: str, out: str, config: str, rc: ReportConfig) -> int:

@@ -125,7 +125,8 @@ def test_report_end_to_end(session: Path, tmp_path: Path) -> None:
     out = tmp_path / "report"
     code = main(["experiment", "uncertainty", "--data-dir", str(session), "--out", str(out),
                  "--n", "6", "--samples", "20", "--every", "10", "--members", "2",
-                 "--ensemble-epochs", "1", "--max-episode-s", "8"])
+                 "--ensemble-epochs", "1", "--max-episode-s", "8",
+                 "--cal-n", "3"])
     assert code == 0
     assert (out / "roc.png").stat().st_size > 0
     with (out / "metrics.csv").open() as fh:
@@ -145,6 +146,7 @@ def test_report_end_to_end(session: Path, tmp_path: Path) -> None:
             want = brute_auroc(s, bad) if 0 < bad.sum() < len(bad) else math.nan
             got = float(m[f"auroc_{fn}"])
             assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want, abs=1e-5)
+        assert 0.0 <= float(m["cue_on_heldout"]) <= 1.0  # held-out calibration ran
         rho = float(m["spearman_tick"])
         assert math.isnan(rho) or -1.0 <= rho <= 1.0
     assert "| demo v1 | mc_bank |" in (out / "report.md").read_text()
