@@ -326,19 +326,26 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", default="runs/uncertainty", help="output folder (default: %(default)s)")
     p.add_argument("--config", default="configs/sitl.toml",
                    help="the session's configuration (default: %(default)s)")
-    p.add_argument("--n", type=int_in(2, 1_000_000), default=300, help="starts per policy")
-    p.add_argument("--seed", type=int_in(0), default=1, help="seed of the starts")
-    p.add_argument("--every", type=int_in(1, 1000), default=5, help="score every k-th tick")
-    p.add_argument("--samples", type=int_in(2, 100_000), default=1000, help="MC-dropout T")
-    p.add_argument("--members", type=int_in(2, 100), default=5, help="ensemble members")
+    p.add_argument("--n", type=int_in(2, 1_000_000), default=300,
+                   help="starts per policy (default: %(default)s)")
+    p.add_argument("--seed", type=int_in(0), default=1,
+                   help="seed of the starts (default: %(default)s)")
+    p.add_argument("--every", type=int_in(1, 1000), default=5,
+                   help="score every k-th tick (default: %(default)s)")
+    p.add_argument("--samples", type=int_in(2, 100_000), default=1000,
+                   help="MC-dropout passes T (default: %(default)s)")
+    p.add_argument("--members", type=int_in(2, 100), default=5,
+                   help="ensemble members (default: %(default)s)")
     p.add_argument("--ensemble-epochs", type=int_in(0, 100_000), default=0,
-                   help="epochs per training of each member (0: the session's)")
+                   help="epochs per training of each member, 0: the session's "
+                        "(default: %(default)s)")
     p.add_argument("--ignore-before", type=float_in(0.0, 60.0), default=2.0,
-                   help="seconds of start transient the _late cue rates ignore")
+                   help="seconds of start transient the _late cue rates ignore "
+                        "(default: %(default)s)")
     p.add_argument("--cal-n", type=int_in(0, 1_000_000), default=100,
-                   help="held-out calibration flights per policy (0: none)")
+                   help="held-out calibration flights per policy, 0: none (default: %(default)s)")
     p.add_argument("--max-episode-s", type=float_in(0.0, 600.0), default=0.0,
-                   help="episode time limit (0: the config's)")
+                   help="episode time limit, 0: the config's (default: %(default)s)")
     try:
         args = p.parse_args(argv)
     except SystemExit as exc:

@@ -152,8 +152,11 @@ def test_report_end_to_end(session: Path, tmp_path: Path) -> None:
     assert "| demo v1 | mc_bank |" in (out / "report.md").read_text()
 
 
-def test_report_names_a_missing_data_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_report_names_a_bad_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                          ) -> None:
     code = main(["experiment", "uncertainty", "--data-dir", str(tmp_path / "nope")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "--data-dir" in err and len(err.splitlines()) == 1
+    code = main(["experiment", "uncertainty", "--data-dir", str(tmp_path), "--n", "1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "--n" in err and len(err.splitlines()) == 1
