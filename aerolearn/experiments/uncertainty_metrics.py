@@ -53,6 +53,15 @@ def auroc(scores: Sequence[float] | Arr, bad: Sequence[bool] | NDArray[np.bool_]
     return float((r[y].sum() - n_bad * (n_bad + 1) / 2.0) / (n_bad * n_good))
 
 
+def auroc_se(a: float, n_bad: int, n_good: int) -> float:
+    """Hanley & McNeil's (1982) standard error of an AUROC ``a`` from n_bad and n_good cases."""
+    if math.isnan(a) or n_bad == 0 or n_good == 0:
+        return math.nan
+    q1, q2 = a / (2.0 - a), 2.0 * a * a / (1.0 + a)
+    var = (a * (1 - a) + (n_bad - 1) * (q1 - a * a) + (n_good - 1) * (q2 - a * a))
+    return math.sqrt(max(var, 0.0) / (n_bad * n_good))
+
+
 def roc_points(scores: Sequence[float] | Arr,
                bad: Sequence[bool] | NDArray[np.bool_]) -> tuple[Arr, Arr]:
     """(false-positive rate, true-positive rate) as the threshold falls through the scores."""

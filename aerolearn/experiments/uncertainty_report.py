@@ -43,6 +43,7 @@ from aerolearn.experiments.uncertainty_data import (
 )
 from aerolearn.experiments.uncertainty_metrics import (
     auroc,
+    auroc_se,
     cue_rates,
     replay_cue,
     roc_points,
@@ -185,6 +186,8 @@ def metrics_row(s: Scored, cfg: AppConfig, rc: ReportConfig) -> dict[str, float 
         "bad": int(ro.bad.sum()), "auroc_max": auroc(s.per_episode("max"), ro.bad),
         "auroc_mean": auroc(s.per_episode("mean"), ro.bad),
         "auroc_first": auroc(s.per_episode("first"), ro.bad),
+        "auroc_se": max(auroc_se(float(a), int(ro.bad.sum()), int((~ro.bad).sum())) for a in (
+            auroc(s.per_episode("max"), ro.bad), auroc(s.per_episode("mean"), ro.bad))),
         "spearman_tick": spearman(s.u, err),
         "spearman_within": within_spearman(s.u, err, ro.episode)}
     cases = [("", 0.0, s.thresholds), ("_late", rc.ignore_before_s, s.thresholds)]
@@ -283,7 +286,7 @@ def _table(rows: list[dict[str, float | str | int]], cols: list[str]) -> list[st
 
 def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source: str) -> str:
     score_cols = ["policy", "predictor", "episodes", "bad", "auroc_max", "auroc_mean",
-                  "auroc_first", "spearman_tick", "spearman_within"]
+                  "auroc_first", "auroc_se", "spearman_tick", "spearman_within"]
     cue_cols = ["policy", "predictor", "false_alarm", "miss", "false_alarm_late", "miss_late",
                 "cue_on_late", "large_err_covered_late", "false_alarm_heldout",
                 "miss_heldout", "cue_on_heldout", "large_err_covered_heldout"]
@@ -302,7 +305,8 @@ def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source
         f"the same quantiles on {rc.cal_n} held-out unsupervised flights of its own (other "
         f"starts, seed {rc.seed + 1000}, past the first {rc.ignore_before_s:g} s) and ignores "
         "the start transient too. `auroc_first` scores only the first tick: what the start "
-        "alone tells. Large error = top "
+        "alone tells; `auroc_se` is the larger Hanley–McNeil standard error of the max/mean "
+        "AUROC. Large error = top "
         f"{1 - rc.large_error_quantile:.0%} of the per-tick action error.", "",
         *_table(rows, score_cols), "", "Cues (rates over episodes; `cue_on` over ticks):", "",
         *_table(rows, cue_cols)]

@@ -22,6 +22,7 @@ from aerolearn.experiments.experiment import quick_config
 from aerolearn.experiments.uncertainty_data import _view
 from aerolearn.experiments.uncertainty_metrics import (
     auroc,
+    auroc_se,
     cue_rates,
     replay_cue,
     roc_points,
@@ -49,6 +50,18 @@ def test_auroc_equals_the_pairwise_count(seed: int) -> None:
     assert auroc(scores, bad) == pytest.approx(brute_auroc(scores, bad), abs=1e-12)
     fpr, tpr = roc_points(scores, bad)  # the curve's area is the same number
     assert np.trapezoid(tpr, fpr) == pytest.approx(auroc(scores, bad), abs=1e-12)
+
+
+def test_auroc_standard_error_matches_a_bootstrap() -> None:
+    rng = np.random.default_rng(7)
+    bad = np.r_[np.ones(40, bool), np.zeros(160, bool)]
+    scores = rng.normal(0, 1, 200) + 0.8 * bad
+    boot = []
+    for _ in range(400):
+        i = np.r_[rng.choice(40, 40), 40 + rng.choice(160, 160)]
+        boot.append(auroc(scores[i], bad[i]))
+    se = auroc_se(auroc(scores, bad), 40, 160)
+    assert se == pytest.approx(float(np.std(boot)), rel=0.25)
 
 
 def test_auroc_edges() -> None:
