@@ -15,6 +15,10 @@ from typing import Protocol
 class Clock(Protocol):
     """Time source and pacing for the daemon's tasks."""
 
+    lockstep: bool
+    """True when time is simulated: then nothing may depend on the wall clock (the run
+    must give the same result on a loaded machine as on a quiet one)."""
+
     def now(self) -> float:
         """Seconds since the clock started."""
         ...
@@ -26,6 +30,8 @@ class Clock(Protocol):
 
 class RealClock:
     """Monotonic wall clock, paced by the event loop."""
+
+    lockstep = False
 
     def __init__(self) -> None:
         self._t0 = time.monotonic()
@@ -44,6 +50,8 @@ class LockstepClock:
     ``sleep_until`` does not wait for the wall clock: it yields to the event loop so other
     tasks run, and returns as soon as the owner has advanced time far enough.
     """
+
+    lockstep = True
 
     def __init__(self, t0_s: float = 0.0) -> None:
         self._t = t0_s

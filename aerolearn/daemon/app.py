@@ -60,16 +60,17 @@ async def open_daemon(
     *,
     gamepad: Any = None,
     cues: Any = None,
+    link_cls: Any = None,
 ) -> AsyncIterator[Daemon]:
     """Build every part, recover the dataset, load the last good policy; close on exit.
 
-    ``gamepad`` / ``cues`` replace the configured backends (tests, tools)."""
+    ``gamepad`` / ``cues`` / ``link_cls`` (a class built like the configured link's)
+    replace the configured backends (tests, tools)."""
     pin_threads(cfg.run.torch_threads)
     root = Path(data_dir or cfg.run.data_dir)
     root.mkdir(parents=True, exist_ok=True)
     clock = _clock_for(cfg)
-    link_cfg_cls, link_cls = cfg.link_classes()
-    del link_cfg_cls
+    link_cls = link_cls or cfg.link_classes()[1]
     link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
     cues = cues if cues is not None else make_cue_sink(cfg.cues)

@@ -133,6 +133,22 @@ def estimate_outcome(
     )
 
 
+def unflown_outcome(reason: str, duration_s: float) -> LandingOutcome:
+    """The outcome of an episode with nothing to measure (never flown, no telemetry)."""
+    nan = math.nan
+    return LandingOutcome(landed=False, on_pad=False, x_m=nan, y_m=nan, r_m=nan,
+                          touchdown_speed_mps=nan, duration_s=duration_s, reason=reason)
+
+
+def with_end_reason(outcome: LandingOutcome, notes: list[str]) -> LandingOutcome:
+    """``outcome`` with why the daemon ended the episode in front of its own reason
+    (e.g. ``"timeout: ...; touchdown"``); unchanged when the daemon did not end it."""
+    if not notes:
+        return outcome
+    own = [outcome.reason] if outcome.reason and outcome.reason not in notes else []
+    return replace(outcome, reason="; ".join([*notes, *own]))
+
+
 def state_of(snap: Snapshot, spec: FeatureSpec) -> tuple[float, ...] | None:
     """The policy input of this tick, or None without fresh-enough vehicle and pad data."""
     if snap.vehicle is None or snap.target is None or not snap.target.valid:

@@ -7,11 +7,20 @@ Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never 
 * ``arbiter`` — the 50 Hz tick: telemetry snapshot → gamepad → policy/baseline →
   arbitration → safety envelope → ``link.send`` → record → cue;
 * ``inference`` — Monte Carlo Dropout on the newest state, answering the tick within a
-  deadline (a miss reuses the last action for one tick, then holds);
+  deadline in real time (a miss reuses the last action for one tick, then holds); in
+  lockstep the tick always waits for the answer, so a loaded machine changes nothing;
 * ``cues`` — shows the newest cue on the operator's LEDs/buzzer/terminal;
 * ``trainer`` — fine-tunes the policy off the loop (worker process) when asked, validates
   and swaps the new weights in between two ticks;
 * ``session`` — the episode manager driving the whole thing (:mod:`aerolearn.experiments.session`).
+
+Every episode ends with a recorded outcome whose ``reason`` says how: the link's own end
+(touchdown, crash, the SITL's time limit), ``timeout`` (``[run] max_episode_wall_s`` on
+the daemon's clock: wall time in real time, simulated time in lockstep), ``failsafe``
+(stale data past ``land_s``: the flight stack is asked to hold, which ends the daemon's
+control of that flight), ``link lost`` or ``setup failed`` (a refused arm, a start pose
+not reached). Then the link's ``end_episode`` lands as it is configured to, and the
+session goes on. The failsafe hold runs inside the episode that asked for it, never later.
 
 Nothing on the tick path blocks: disk writes go through the recorder's writer thread,
 training through the trainer's worker process, and cue output through its own task.
@@ -25,11 +34,14 @@ import logging
 import math
 import signal
 import time
-from collections.abc import Awaitable, Callable
-from typing import TypeVar
+from collections.abc import Awaitable, Callable, Coroutine
+from typing import Any, TypeVar
+
+import numpy as np
 
 from aerolearn.control import LandingController
 from aerolearn.core.clock import Clock
+from aerolearn.core.errors import LinkError
 from aerolearn.core.realtime import (
     freeze_heap,
     restore_normal_scheduling,
@@ -57,6 +69,8 @@ from aerolearn.daemon.episode import (
     estimate_outcome,
     make_sample,
     state_of,
+    unflown_outcome,
+    with_end_reason,
 )
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
@@ -70,6 +84,7 @@ __all__ = ["Daemon", "EpisodeSpec", "EpisodeStats", "estimate_outcome"]
 
 log = logging.getLogger("aerolearn.service")
 T = TypeVar("T")
+CALIBRATION_CHUNK = 64  # states per thread call of a cue calibration (a stop waits ≤ 1 chunk)
 
 
 class Daemon:
@@ -106,7 +121,9 @@ class Daemon:
         self._active = asyncio.Event()
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
-        self._failsafe = asyncio.Event()
+        self._end_reason = ""  # why the daemon ended the episode ("" = the link's own end)
+        self._link_error = ""  # the link task's last LinkError (real time: restarted)
+        self.link_errors = 0
         self.failsafe_requests_s: list[float] = []  # daemon-clock times of hold/land requests
         self._nan_state = (math.nan,) * cfg.features.n_inputs
         self._last_snapshot: Snapshot | None = None
@@ -135,12 +152,11 @@ class Daemon:
         try:
             async with asyncio.TaskGroup() as tg:
                 workers = [
-                    tg.create_task(self.link.run(), name="telemetry"),
+                    tg.create_task(self._link_loop(), name="telemetry"),
                     tg.create_task(self._tick_loop(), name="arbiter"),
                     tg.create_task(self._inference_loop(), name="inference"),
                     tg.create_task(self._cue_loop(), name="cues"),
                     tg.create_task(self.policy.run(), name="trainer"),
-                    tg.create_task(self._failsafe_loop(), name="failsafe"),
                 ]
                 main = tg.create_task(self._session_until_stop(session), name="session")
                 try:
@@ -223,12 +239,54 @@ class Daemon:
 
     # -- episodes -------------------------------------------------------------------------
     async def fly_episode(self, spec: EpisodeSpec) -> EpisodeStats:
-        """Fly one episode to its end (touchdown, crash, timeout) and record it."""
+        """Fly one episode to its end and record it, with the reason it ended (module doc).
+
+        Only a stop (signal, :meth:`request_stop`) or a failing task leaves the episode
+        without an outcome: it is then saved as interrupted and the exception goes on."""
+        try:
+            await self._start_link(spec)
+        except (LinkError, TimeoutError) as exc:
+            return await self._setup_failed(spec, exc)
+        stats = await self._begin(spec)
+        try:
+            reason = await self._wait_episode_end()
+        except BaseException:  # stopped (signal, error): keep what was flown
+            self._active.clear()
+            self.link.send(HOLD)
+            self.recorder.end_episode(None, interrupted=True)
+            self._episode = None
+            raise
+        await self._finish(stats, reason)
+        return stats
+
+    async def _start_link(self, spec: EpisodeSpec) -> None:
         configure = getattr(self.link, "configure_episode", None)
         if configure is not None:
             configure(seed=spec.seed, pad=spec.pad)
-        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
-            await self.link.start_episode(spec.start)
+        limit = self.cfg.run.episode_setup_timeout_s
+        try:
+            async with asyncio.timeout(limit):
+                await self.link.start_episode(spec.start)
+        except TimeoutError:
+            raise TimeoutError(f"not ready within episode_setup_timeout_s = {limit} s") from None
+
+    async def _setup_failed(self, spec: EpisodeSpec, exc: BaseException) -> EpisodeStats:
+        """The link refused the episode (arm refused, start pose not reached, timeout):
+        land whatever flies (the link's end), record the attempt with the reason, go on."""
+        reason = f"setup failed: {exc}"
+        log.warning("episode not flown: %s", reason)
+        t0_s = self.clock.now()
+        notes = [reason]
+        err = await self._bounded(self.link.end_episode(), "end_episode")
+        if err:
+            notes.append(err)
+        index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
+        stats = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
+        stats.outcome = unflown_outcome("; ".join(notes), self.clock.now() - t0_s)
+        self.recorder.end_episode(stats.outcome)
+        return stats
+
+    async def _begin(self, spec: EpisodeSpec) -> EpisodeStats:
         set_mode = getattr(self.gamepad, "set_mode", None)
         if set_mode is not None:
             set_mode(spec.pilot_mode, spec.seed)
@@ -242,37 +300,72 @@ class Daemon:
         self._reset_cue()  # a buzzer held over from the last flight must not cue this one
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
         self._episode_done.clear()
+        self._end_reason = self._link_error = ""
         self._last_snapshot = None
         self._episode_t0_s = self.clock.now()
         if self.cfg.run.gc_freeze:  # between flights: no full collection during this one
             freeze_heap()
         self._next_tick_s = self.clock.now()
-        stats = self._episode
         self._active.set()
+        return self._episode
+
+    async def _wait_episode_end(self) -> str:
+        """Wait for the tick to end the episode, or for ``max_episode_wall_s`` on the daemon's
+        clock; the reason the daemon ended it ("" when the link/vehicle ended it)."""
+        limit = self.cfg.run.max_episode_wall_s
+        done = asyncio.ensure_future(self._episode_done.wait())
+        bound = asyncio.ensure_future(self.clock.sleep_until(self._episode_t0_s + limit))
         try:
-            await self._wait_episode_end()
-        except BaseException:  # stopped (signal, timeout, error): keep what was flown
-            self._active.clear()
-            self.link.send(HOLD)
-            self.recorder.end_episode(None, interrupted=True)
-            self._episode = None
-            raise
+            await asyncio.wait({done, bound}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for f in (done, bound):
+                f.cancel()
+        if self._episode_done.is_set():
+            return self._end_reason
+        return f"timeout: longer than max_episode_wall_s = {limit} s"
+
+    def _end(self, reason: str) -> None:
+        """The tick ends the episode (``reason`` "" = the link's own end)."""
+        if not self._episode_done.is_set():
+            self._end_reason = reason
+            self._episode_done.set()
+
+    async def _finish(self, stats: EpisodeStats, reason: str) -> None:
+        """Stop the tick, hold, (failsafe: ask the flight stack to hold), let the link end
+        the flight, record the outcome with every reason that applies."""
         self._active.clear()
         self.link.send(HOLD)
-        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
-            stats.outcome = await self.link.end_episode()
-        if stats.outcome is None:  # a real flight stack cannot tell: estimate it ourselves
-            stats.outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
-                                             self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
+        notes = [reason] if reason else []
+        if reason:
+            log.warning("episode %d ended by the daemon: %s", stats.index, reason)
+        if reason.startswith("failsafe"):
+            notes.append(await self._bounded(self.link.hold(), "failsafe hold", 5.0))
+        link_outcome = None
+        try:
+            async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
+                link_outcome = await self.link.end_episode()
+        except (LinkError, TimeoutError) as exc:
+            notes.append(f"end_episode failed: {exc or 'timeout'}")
+            notes.append(await self._bounded(self.link.hold(), "hold", 5.0))
+        if link_outcome is None:  # a real flight stack cannot tell: estimate it ourselves
+            link_outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
+                                            self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
+        if link_outcome is None:
+            link_outcome = unflown_outcome("no telemetry", self.clock.now() - self._episode_t0_s)
+        stats.outcome = with_end_reason(link_outcome, [n for n in notes if n])
         self.recorder.end_episode(stats.outcome)
         self._episode = None
-        return stats
 
-    async def _wait_episode_end(self) -> None:
-        # The tick sets the event; the bound is generous wall time (lockstep runs fast).
-        limit = self.cfg.run.max_episode_wall_s
-        async with asyncio.timeout(limit):
-            await self._episode_done.wait()
+    async def _bounded(self, step: Coroutine[Any, Any, Any], what: str,
+                       timeout_s: float | None = None) -> str:
+        """Run one link step under a timeout; "" if it worked, else what went wrong."""
+        try:
+            async with asyncio.timeout(timeout_s or self.cfg.run.episode_setup_timeout_s):
+                await step
+            return ""
+        except (LinkError, TimeoutError) as exc:
+            log.error("%s failed: %s", what, exc or "timeout")
+            return f"{what} failed: {exc or 'timeout'}"
 
     async def train(self, epochs: int) -> TrainingReport:
         """Fine-tune on every human sample so far (trainer task, off the loop); when the new
@@ -288,7 +381,7 @@ class Daemon:
         most recent autonomous states (interventions shrink the uncertainty, so thresholds
         fixed on the first policy would otherwise fall silent)."""
         x = self.recorder.buffer.recent_states(EpisodeKind.AUTONOMOUS, 3000)
-        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        u = await self._uncertainties(x)
         if len(u) < 2:
             return None
         lv = self.cfg.cue_levels
@@ -299,13 +392,27 @@ class Daemon:
     async def calibrate_cues(self) -> CueThresholds | None:
         """Cue thresholds from the policy's uncertainty on the demonstration states."""
         x, _ = self.recorder.buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
-        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        u = await self._uncertainties(x)
         if len(u) < 2:
             return None
         lv = self.cfg.cue_levels
         self.thresholds = calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
         log.info("cue thresholds calibrated: %s", self.thresholds)
         return self.thresholds
+
+    async def _uncertainties(self, states: np.ndarray, max_states: int = 1500) -> np.ndarray:
+        """The policy's uncertainty on (a subsample of) ``states``, off the loop in chunks of
+        :data:`CALIBRATION_CHUNK`: a stop abandons the rest after at most one chunk (the
+        process does not wait for a whole batch at exit). Same rows, same values as one
+        ``PolicyRuntime.uncertainties`` call."""
+        x = states[:: max(1, len(states) // max_states)]
+        parts: list[np.ndarray] = []
+        for i in range(0, len(x), CALIBRATION_CHUNK):
+            if self._stop.is_set():
+                return np.empty(0)
+            chunk = x[i:i + CALIBRATION_CHUNK]
+            parts.append(await asyncio.to_thread(self.policy.uncertainties, chunk, len(chunk)))
+        return np.concatenate(parts) if parts else np.empty(0)
 
     # -- the tick -------------------------------------------------------------------------
     async def _tick_loop(self) -> None:
@@ -335,6 +442,9 @@ class Daemon:
     async def _tick(self, now_s: float) -> None:
         ep = self._episode
         assert ep is not None
+        if self._link_error:
+            self._end(f"link lost: {self._link_error}")
+            return
         self.intake.update_vehicle(self.link.latest_vehicle())
         self.intake.update_target(self.link.latest_target())
         snap = self.intake.snapshot(now_s)
@@ -364,16 +474,17 @@ class Daemon:
         cmd, report = apply_envelope(decision.command, snap.vehicle, self.cfg.envelope)
         self.counters.envelope = self.counters.envelope.add(report)
         self.link.send(cmd)
-        if decision.request_land and not self._failsafe.is_set():
-            self._failsafe.set()
         self._update_cue(now_s, est, decision.alert)
         sample = self._sample(now_s, ep, x, cmd, decision, est)
         self.recorder.record(sample)
         self._account(ep, decision.source, est)
         if self.on_tick is not None:
             self.on_tick(self, sample)
-        if self._finished(snap, now_s, ep):
-            self._episode_done.set()
+        if decision.request_land:  # the flight stack takes over: this flight is over
+            self.failsafe_requests_s.append(now_s)
+            self._end(f"failsafe: {decision.reason}")
+        elif self._finished(snap, now_s, ep):
+            self._end("")
 
     def _autonomous_command(
         self, spec: EpisodeSpec, snap: Snapshot, est: Estimate | None
@@ -389,13 +500,16 @@ class Daemon:
 
     async def _estimate(self, x: tuple[float, ...]) -> Estimate | None:
         """Ask the inference task; None if it misses the deadline (the arbiter then reuses
-        the last action for at most one tick, then holds)."""
+        the last action for at most one tick, then holds). In lockstep there is no deadline:
+        the answer is always waited for (the inference task computes it on this loop, so it
+        always comes), and the wall clock never changes what is flown."""
         fut: asyncio.Future[Estimate] = asyncio.get_running_loop().create_future()
         if self._infer_q.full():
             self._infer_q.get_nowait()
         self._infer_q.put_nowait((x, fut))
         try:
-            async with asyncio.timeout(self.cfg.run.inference_deadline_s):
+            deadline = None if self.clock.lockstep else self.cfg.run.inference_deadline_s
+            async with asyncio.timeout(deadline):
                 return await asyncio.shield(fut)
         except (TimeoutError, asyncio.CancelledError):
             if not fut.cancelled() and not fut.done():
@@ -405,18 +519,20 @@ class Daemon:
             self.counters.inference_misses += 1
             return None
 
-    async def _failsafe_loop(self) -> None:
-        """Flight-stack hold/land when the arbiter asks (stale telemetry beyond land_s)."""
+    async def _link_loop(self) -> None:
+        """The link's own task. In real time a LinkError there (a board gone silent) ends
+        the episode in flight as "link lost" and the task is restarted a second later; the
+        daemon goes on. In lockstep it is a bug and stops the daemon."""
         while True:
-            await self._failsafe.wait()
-            log.warning("failsafe: asking the flight stack to hold/land")
-            self.failsafe_requests_s.append(self.clock.now())
             try:
-                async with asyncio.timeout(5.0):
-                    await self.link.hold()
-            except Exception as exc:
-                log.error("failsafe hold failed: %s", exc)
-            self._failsafe.clear()
+                await self.link.run()
+                return
+            except LinkError as exc:
+                if self.clock.lockstep:
+                    raise
+                self.link_errors += 1
+                self._link_error = str(exc)
+                log.error("link task failed (%s); restarting it in 1 s", exc)
             await asyncio.sleep(1.0)
 
     async def _inference_loop(self) -> None:

@@ -4,7 +4,10 @@ Two pacings, one code path:
 
 * **lockstep** — the simulator advances one control tick each time the daemon has sent the
   setpoint for the current tick, then moves the shared :class:`LockstepClock` forward. The
-  whole session is deterministic by seed and runs as fast as the CPU allows.
+  whole session is deterministic by seed and runs as fast as the CPU allows. Nothing here
+  depends on the wall clock: a daemon that is slow to send (a loaded machine, a training
+  run beside it) only delays the step. A stall of ``stall_warn_s`` of wall time is logged
+  with the stack of every task; only ``stall_limit_s`` (0 = never) ends the run.
 * **realtime** — the simulator is stepped against the wall clock (``RealClock``) and the
   daemon's tick samples whatever telemetry is newest, as on hardware.
 """
@@ -12,6 +15,8 @@ Two pacings, one code path:
 from __future__ import annotations
 
 import asyncio
+import io
+import logging
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -28,19 +33,23 @@ from aerolearn.core.types import (
 )
 from sitl.sim import PadConfig, SimConfig, Simulator
 
+log = logging.getLogger("aerolearn.sim_link")
+
 
 @dataclass(frozen=True)
 class SimLinkConfig:
     """``[link]`` table for ``type = "sim"``."""
 
     pacing: Literal["lockstep", "realtime"] = "lockstep"
-    step_timeout_s: float = 5.0  # wall-clock bound on waiting for the daemon's setpoint
+    stall_warn_s: float = 30.0  # lockstep: no setpoint this long (wall) → warning + task stacks
+    stall_limit_s: float = 0.0  # lockstep: no setpoint this long (wall) → LinkError; 0 = never
     realtime_step_s: float = 0.004  # simulator step in realtime pacing
     warmup_s: float = 0.2  # hover this long after reset so every sensor has delivered once
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
-        check_positive("step_timeout_s", self.step_timeout_s)
+        check_range("stall_warn_s", self.stall_warn_s, 0.1, 3600.0)
+        check_range("stall_limit_s", self.stall_limit_s, 0.0, 86400.0)
         check_positive("realtime_step_s", self.realtime_step_s)
         check_range("warmup_s", self.warmup_s, 0.0, 5.0)
 
@@ -133,19 +142,34 @@ class SimLink:
             raise LinkError(self.name, "lockstep pacing needs a LockstepClock")
         while True:
             self._sent.clear()
-            try:
-                async with asyncio.timeout(self.cfg.step_timeout_s):
-                    await self._sent.wait()
-            except TimeoutError:
-                if self._active:
-                    msg = "daemon sent no setpoint within step_timeout_s"
-                    raise LinkError(self.name, msg) from None
-                continue
+            await self._await_setpoint()
             if self._active and not self.sim.done:
                 self.sim.set_velocity_setpoint(self._setpoint)
                 self.sim.step(self._dt_s)
                 self.steps += 1
             clock.advance_to(clock.now() + self._dt_s)
+
+    async def _await_setpoint(self) -> None:
+        """Wait for the daemon's next setpoint however long it takes (the wall clock has no
+        say in lockstep); a long stall while an episode is active is logged, not fatal."""
+        stalled_s = 0.0
+        while True:
+            try:
+                async with asyncio.timeout(self.cfg.stall_warn_s):
+                    await self._sent.wait()
+                return
+            except TimeoutError:
+                if not self._active:
+                    stalled_s = 0.0
+                    continue
+                stalled_s += self.cfg.stall_warn_s
+                limit = self.cfg.stall_limit_s
+                if limit and stalled_s >= limit:
+                    raise LinkError(self.name, f"lockstep: no setpoint for {stalled_s:.0f} s "
+                                    f"of wall time (stall_limit_s = {limit})") from None
+                log.warning("lockstep: no setpoint for %.0f s of wall time at t = %.3f s; "
+                            "still waiting. Tasks:\n%s", stalled_s, self.clock.now(),
+                            task_stacks())
 
     async def _run_realtime(self) -> None:
         step = self.cfg.realtime_step_s
@@ -157,3 +181,11 @@ class SimLink:
                 self.sim.set_velocity_setpoint(self._setpoint)
                 self.sim.step(step)
                 self.steps += 1
+
+
+def task_stacks() -> str:
+    """The stack of every task of the running loop (what a stalled lockstep run waits on)."""
+    out = io.StringIO()
+    for task in asyncio.all_tasks():
+        task.print_stack(limit=8, file=out)
+    return out.getvalue()
