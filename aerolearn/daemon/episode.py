@@ -19,6 +19,7 @@ from aerolearn.core.types import (
     Sample,
     Source,
     StartPose,
+    TargetState,
     VelocityCommand,
 )
 from aerolearn.daemon.arbiter import Decision
@@ -27,6 +28,7 @@ from aerolearn.daemon.telemetry import Snapshot
 from aerolearn.data.recorder import EpisodeMeta
 from aerolearn.learning.features import FeatureSpec, state_vector
 from aerolearn.learning.uncertainty import Estimate
+from aerolearn.links.mavlink_target import within_range
 
 Vec3 = tuple[float, float, float]
 
@@ -39,6 +41,27 @@ class TickCounters:
     inference_misses: int = 0
     missed_ticks: int = 0
     envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
+
+
+@dataclass
+class TargetRangeCheck:
+    """The daemon's own bound on a pad sample, whatever link it came through: finite but
+    farther than ``max_range_m`` (e.g. 1e30 m) is no measurement. Each rejected sample is
+    counted once (the link hands the same newest sample to every tick)."""
+
+    max_range_m: float
+    rejected: int = 0
+    _last_t_s: float = math.nan
+
+    def __call__(self, t: TargetState | None) -> TargetState | None:
+        if t is None or not all(math.isfinite(c) for c in t.pad_rel_heading_m):
+            return t  # None, or NaN: the intake counts those as invalid
+        if within_range(t.pad_rel_heading_m, self.max_range_m):
+            return t
+        if t.t_s != self._last_t_s:
+            self._last_t_s = t.t_s
+            self.rejected += 1
+        return None
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,14 @@ from aerolearn.core.realtime import (
     set_priority,
     thaw_heap,
 )
-from aerolearn.core.types import HOLD, CueState, EpisodeKind, Sample, Source, VelocityCommand
+from aerolearn.core.types import (
+    HOLD,
+    CueState,
+    EpisodeKind,
+    Sample,
+    Source,
+    VelocityCommand,
+)
 from aerolearn.cues import CueSink
 from aerolearn.cues.levels import (
     CueMemory,
@@ -63,6 +70,7 @@ from aerolearn.daemon.envelope import apply_envelope
 from aerolearn.daemon.episode import (
     EpisodeSpec,
     EpisodeStats,
+    TargetRangeCheck,
     TickCounters,
     control_input,
     episode_meta,
@@ -79,6 +87,7 @@ from aerolearn.gamepads import Gamepad
 from aerolearn.learning.policy_runtime import PolicyRuntime, TrainingReport
 from aerolearn.learning.uncertainty import Estimate
 from aerolearn.links.base import Link
+from aerolearn.links.mavlink_target import envelope_range_m
 
 __all__ = ["Daemon", "EpisodeSpec", "EpisodeStats", "estimate_outcome"]
 
@@ -126,6 +135,8 @@ class Daemon:
         self.link_errors = 0
         self.failsafe_requests_s: list[float] = []  # daemon-clock times of hold/land requests
         self._nan_state = (math.nan,) * cfg.features.n_inputs
+        env = cfg.envelope
+        self.target_check = TargetRangeCheck(envelope_range_m(env.geofence_half_m, env.ceiling_m))
         self._last_snapshot: Snapshot | None = None
         self._episode_t0_s = 0.0
         self._infer_q: asyncio.Queue[tuple[tuple[float, ...], asyncio.Future[Estimate]]] = (
@@ -446,7 +457,7 @@ class Daemon:
             self._end(f"link lost: {self._link_error}")
             return
         self.intake.update_vehicle(self.link.latest_vehicle())
-        self.intake.update_target(self.link.latest_target())
+        self.intake.update_target(self.target_check(self.link.latest_target()))
         snap = self.intake.snapshot(now_s)
         self._last_snapshot = snap
         x = state_of(snap, self.cfg.features)

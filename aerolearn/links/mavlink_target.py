@@ -16,6 +16,11 @@ all need them, and ``aerolearn`` must not import ``sitl``:
   LANDING_TARGET (and the LOCAL_POSITION_NED a mocap system sends alongside it). The
   MAVSDK link does not need it: it reads LANDING_TARGET through MAVSDK's MavlinkDirect
   plugin and uses only the conversions.
+
+Range checks: a finite but absurd target (seen: 1e30 m) is no measurement. Beyond
+``max_range_m`` (:data:`MAX_TARGET_RANGE_M` unless configured) a conversion gives None and
+the source counts it in ``rejected_range``; the daemon applies a tighter bound from its
+envelope on top (:func:`envelope_range_m`), whatever link the target came through.
 """
 
 from __future__ import annotations
@@ -27,13 +32,14 @@ from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 from aerolearn.core.clock import Clock
-from aerolearn.core.config import check_choice
+from aerolearn.core.config import check_choice, check_range
 from aerolearn.core.errors import ConfigError, LinkError
 from aerolearn.core.types import TargetState
 
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+MAX_TARGET_RANGE_M = 100.0  # farther than any pad a landing session can see
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,17 +231,33 @@ def heading_to_ned(v: tuple[float, float, float], yaw_rad: float) -> tuple[float
 
 
 def landing_target_to_heading(
-    frame: int, xyz: tuple[float, float, float], pose: VehiclePose | None
+    frame: int, xyz: tuple[float, float, float], pose: VehiclePose | None,
+    max_range_m: float = MAX_TARGET_RANGE_M,
 ) -> tuple[float, float, float] | None:
-    """Pad relative to the vehicle in the heading frame, or None if it cannot be known."""
+    """Pad relative to the vehicle in the heading frame, or None if it cannot be known
+    (no pose, non-finite, an unknown frame, or farther than ``max_range_m``)."""
     if pose is None or not all(math.isfinite(c) for c in xyz):
         return None
     if frame == MAV_FRAME_BODY_FRD:
-        return body_frd_to_heading(xyz, pose.roll_rad, pose.pitch_rad)
-    if frame == MAV_FRAME_LOCAL_NED:
+        rel = body_frd_to_heading(xyz, pose.roll_rad, pose.pitch_rad)
+    elif frame == MAV_FRAME_LOCAL_NED:
         p = pose.pos_ned_m
-        return ned_to_heading((xyz[0] - p[0], xyz[1] - p[1], xyz[2] - p[2]), pose.yaw_rad)
-    return None
+        rel = ned_to_heading((xyz[0] - p[0], xyz[1] - p[1], xyz[2] - p[2]), pose.yaw_rad)
+    else:
+        return None
+    return rel if within_range(rel, max_range_m) else None
+
+
+def within_range(rel: tuple[float, float, float], max_range_m: float) -> bool:
+    """Finite and no farther than ``max_range_m`` (the pad cannot be beyond that)."""
+    r = math.hypot(*rel)
+    return math.isfinite(r) and r <= max_range_m
+
+
+def envelope_range_m(geofence_half_m: float, ceiling_m: float) -> float:
+    """Bound on the vehicle–pad distance inside an envelope: twice the fence box's diagonal
+    (the vehicle may stray past a wall before it is turned back, the pad may sit on one)."""
+    return 2.0 * math.hypot(2.0 * geofence_half_m, 2.0 * geofence_half_m, ceiling_m)
 
 
 # -- the TargetSource -------------------------------------------------------------------------
@@ -257,10 +279,12 @@ class MavlinkTargetConfig:
     allow_remote: bool = False
     source_system_id: int = 0  # accept only this sender (0 = any); others are counted foreign
     frame: Literal["any", "body_frd", "local_ned"] = "any"
+    max_range_m: float = MAX_TARGET_RANGE_M  # a target farther away is rejected and counted
 
     def __post_init__(self) -> None:
         parse_udp_url(self.url, key="url", allow_remote=self.allow_remote)
         check_choice("frame", self.frame, ("any", "body_frd", "local_ned"))
+        check_range("max_range_m", self.max_range_m, 0.1, 10_000.0)
         if not 0 <= self.source_system_id <= 255:
             raise ConfigError("source_system_id", f"got {self.source_system_id}; allowed 0..255")
 
@@ -285,6 +309,7 @@ class MavlinkTargetSource:
         self.endpoint = UdpMavlink(mavlink2.MAVLink(None, 255, 191), url, self._on_message)
         self.foreign = 0
         self.rejected_frame = 0
+        self.rejected_range = 0  # finite but absurd: farther than max_range_m
         self._target: TargetState | None = None
         self._local: LocalPosition | None = None
 
@@ -320,8 +345,12 @@ class MavlinkTargetSource:
         if (frame_ok is not None and msg.frame != frame_ok) or not valid:
             self.rejected_frame += 1
             return
-        rel = landing_target_to_heading(msg.frame, (msg.x, msg.y, msg.z), self.pose_fn())
+        rel = landing_target_to_heading(msg.frame, (msg.x, msg.y, msg.z), self.pose_fn(),
+                                        math.inf)
         if rel is None:
             self.rejected_frame += 1
+            return
+        if not within_range(rel, self.cfg.max_range_m):
+            self.rejected_range += 1
             return
         self._target = TargetState(self.clock.now(), rel, True)

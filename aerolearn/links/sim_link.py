@@ -167,7 +167,7 @@ class SimLink:
                 if limit and stalled_s >= limit:
                     raise LinkError(self.name, f"lockstep: no setpoint for {stalled_s:.0f} s "
                                     f"of wall time (stall_limit_s = {limit})") from None
-                log.warning("lockstep: no setpoint for %.0f s of wall time at t = %.3f s; "
+                log.warning("lockstep: no setpoint for %.1f s of wall time at t = %.3f s; "
                             "still waiting. Tasks:\n%s", stalled_s, self.clock.now(),
                             task_stacks())
 
@@ -184,8 +184,11 @@ class SimLink:
 
 
 def task_stacks() -> str:
-    """The stack of every task of the running loop (what a stalled lockstep run waits on)."""
+    """The stack of every other task of the running loop (what a stalled lockstep run is
+    waiting on: which task holds the loop, or which await never returns)."""
     out = io.StringIO()
+    me = asyncio.current_task()
     for task in asyncio.all_tasks():
-        task.print_stack(limit=8, file=out)
+        if task is not me:
+            task.print_stack(limit=8, file=out)
     return out.getvalue()

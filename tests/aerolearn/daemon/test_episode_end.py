@@ -81,6 +81,9 @@ def faulty_link(plan: dict[int, str], log: list[tuple[str, int]]) -> type[SimLin
                 return None if t is None else TargetState(t.t_s, NAN3, True)
             if fault == "lost" and self._frozen is not None:
                 return self._frozen[1]
+            if fault == "absurd":
+                t = super().latest_target()
+                return None if t is None else TargetState(t.t_s, (1e30, 0.0, 1.0), True)
             return super().latest_target()
 
         async def run(self) -> None:
@@ -200,3 +203,28 @@ def test_link_task_failure_in_real_time_ends_the_episode_and_the_link_restarts(
     assert d.link_errors == 1
     assert second.reason == "timeout" and stats[1].ticks > 50  # the SITL's own 1.5 s limit
     assert _recorded_reasons(tmp_path) == [first.reason, second.reason]
+
+
+def test_an_absurd_finite_target_is_rejected_by_the_daemon_never_flown_to(
+        tmp_path: Path) -> None:
+    """The pad reported at 1e30 m from 1 s on: every such sample is rejected (counted), the
+    policy's input never sees it, the pad counts as lost: failsafe, recorded; no r = 1e30."""
+    seen: list[tuple[float, ...]] = []
+    cfg = _cfg(tmp_path)
+
+    async def session(d: Daemon) -> EpisodeStats:
+        d.on_tick = lambda daemon, s: seen.append(s.state)
+        spec = EpisodeSpec(EpisodeKind.AUTONOMOUS, START, seed=10, phase="t",
+                           pad=PadConfig(), controller="pid")
+        return await d.fly_episode(spec)
+
+    async def go() -> tuple[EpisodeStats | None, Daemon]:
+        async with open_daemon(cfg, tmp_path, link_cls=faulty_link({0: "absurd"}, [])) as d:
+            return await d.run(session), d
+
+    st, d = asyncio.run(go())
+    assert st is not None and st.outcome is not None
+    assert st.outcome.reason.startswith("failsafe: telemetry stale")
+    assert d.target_check.rejected > 20  # one per new camera sample after the fault
+    assert seen and all(abs(x) < 100.0 for s in seen for x in s if math.isfinite(x))
+    assert math.isnan(st.outcome.r_m) or st.outcome.r_m < 10.0
