@@ -34,8 +34,8 @@ import logging
 import math
 import signal
 import time
-from collections.abc import Awaitable, Callable, Coroutine
-from typing import Any, TypeVar
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
 
 import numpy as np
 
@@ -73,13 +73,11 @@ from aerolearn.daemon.episode import (
     TargetRangeCheck,
     TickCounters,
     control_input,
-    episode_meta,
     estimate_outcome,
     make_sample,
     state_of,
-    unflown_outcome,
-    with_end_reason,
 )
+from aerolearn.daemon.flight import EpisodeFlow
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
 from aerolearn.data.recorder import Recorder
@@ -96,7 +94,7 @@ T = TypeVar("T")
 CALIBRATION_CHUNK = 64  # states per thread call of a cue calibration (a stop waits ≤ 1 chunk)
 
 
-class Daemon:
+class Daemon(EpisodeFlow):
     """Owns the tasks and the shared state; the session drives it episode by episode."""
 
     def __init__(
@@ -145,6 +143,7 @@ class Daemon:
         self._stop = asyncio.Event()
         self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
+        self.last_decision: Decision | None = None  # the arbiter's, for on_tick observers
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -248,136 +247,7 @@ class Daemon:
         await self.recorder.aclose()
         await self.policy.aclose()
 
-    # -- episodes -------------------------------------------------------------------------
-    async def fly_episode(self, spec: EpisodeSpec) -> EpisodeStats:
-        """Fly one episode to its end and record it, with the reason it ended (module doc).
-
-        Only a stop (signal, :meth:`request_stop`) or a failing task leaves the episode
-        without an outcome: it is then saved as interrupted and the exception goes on."""
-        try:
-            await self._start_link(spec)
-        except (LinkError, TimeoutError) as exc:
-            return await self._setup_failed(spec, exc)
-        stats = await self._begin(spec)
-        try:
-            reason = await self._wait_episode_end()
-        except BaseException:  # stopped (signal, error): keep what was flown
-            self._active.clear()
-            self.link.send(HOLD)
-            self.recorder.end_episode(None, interrupted=True)
-            self._episode = None
-            raise
-        await self._finish(stats, reason)
-        return stats
-
-    async def _start_link(self, spec: EpisodeSpec) -> None:
-        configure = getattr(self.link, "configure_episode", None)
-        if configure is not None:
-            configure(seed=spec.seed, pad=spec.pad)
-        limit = self.cfg.run.episode_setup_timeout_s
-        try:
-            async with asyncio.timeout(limit):
-                await self.link.start_episode(spec.start)
-        except TimeoutError:
-            raise TimeoutError(f"not ready within episode_setup_timeout_s = {limit} s") from None
-
-    async def _setup_failed(self, spec: EpisodeSpec, exc: BaseException) -> EpisodeStats:
-        """The link refused the episode (arm refused, start pose not reached, timeout):
-        land whatever flies (the link's end), record the attempt with the reason, go on."""
-        reason = f"setup failed: {exc}"
-        log.warning("episode not flown: %s", reason)
-        t0_s = self.clock.now()
-        notes = [reason]
-        err = await self._bounded(self.link.end_episode(), "end_episode")
-        if err:
-            notes.append(err)
-        index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
-        stats = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
-        stats.outcome = unflown_outcome("; ".join(notes), self.clock.now() - t0_s)
-        self.recorder.end_episode(stats.outcome)
-        return stats
-
-    async def _begin(self, spec: EpisodeSpec) -> EpisodeStats:
-        set_mode = getattr(self.gamepad, "set_mode", None)
-        if set_mode is not None:
-            set_mode(spec.pilot_mode, spec.seed)
-        ctrl = self.baselines.get(spec.controller)
-        if ctrl is not None:
-            ctrl.reset()
-        await self.policy.refresh_masks()
-        index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
-        self.intake = Intake(self.cfg.telemetry)
-        self._arbiter = ArbiterState()
-        self._reset_cue()  # a buzzer held over from the last flight must not cue this one
-        self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
-        self._episode_done.clear()
-        self._end_reason = self._link_error = ""
-        self._last_snapshot = None
-        self._episode_t0_s = self.clock.now()
-        if self.cfg.run.gc_freeze:  # between flights: no full collection during this one
-            freeze_heap()
-        self._next_tick_s = self.clock.now()
-        self._active.set()
-        return self._episode
-
-    async def _wait_episode_end(self) -> str:
-        """Wait for the tick to end the episode, or for ``max_episode_wall_s`` on the daemon's
-        clock; the reason the daemon ended it ("" when the link/vehicle ended it)."""
-        limit = self.cfg.run.max_episode_wall_s
-        done = asyncio.ensure_future(self._episode_done.wait())
-        bound = asyncio.ensure_future(self.clock.sleep_until(self._episode_t0_s + limit))
-        try:
-            await asyncio.wait({done, bound}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            for f in (done, bound):
-                f.cancel()
-        if self._episode_done.is_set():
-            return self._end_reason
-        return f"timeout: longer than max_episode_wall_s = {limit} s"
-
-    def _end(self, reason: str) -> None:
-        """The tick ends the episode (``reason`` "" = the link's own end)."""
-        if not self._episode_done.is_set():
-            self._end_reason = reason
-            self._episode_done.set()
-
-    async def _finish(self, stats: EpisodeStats, reason: str) -> None:
-        """Stop the tick, hold, (failsafe: ask the flight stack to hold), let the link end
-        the flight, record the outcome with every reason that applies."""
-        self._active.clear()
-        self.link.send(HOLD)
-        notes = [reason] if reason else []
-        if reason:
-            log.warning("episode %d ended by the daemon: %s", stats.index, reason)
-        if reason.startswith("failsafe"):
-            notes.append(await self._bounded(self.link.hold(), "failsafe hold", 5.0))
-        link_outcome = None
-        try:
-            async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
-                link_outcome = await self.link.end_episode()
-        except (LinkError, TimeoutError) as exc:
-            notes.append(f"end_episode failed: {exc or 'timeout'}")
-            notes.append(await self._bounded(self.link.hold(), "hold", 5.0))
-        if link_outcome is None:  # a real flight stack cannot tell: estimate it ourselves
-            link_outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
-                                            self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
-        if link_outcome is None:
-            link_outcome = unflown_outcome("no telemetry", self.clock.now() - self._episode_t0_s)
-        stats.outcome = with_end_reason(link_outcome, [n for n in notes if n])
-        self.recorder.end_episode(stats.outcome)
-        self._episode = None
-
-    async def _bounded(self, step: Coroutine[Any, Any, Any], what: str,
-                       timeout_s: float | None = None) -> str:
-        """Run one link step under a timeout; "" if it worked, else what went wrong."""
-        try:
-            async with asyncio.timeout(timeout_s or self.cfg.run.episode_setup_timeout_s):
-                await step
-            return ""
-        except (LinkError, TimeoutError) as exc:
-            log.error("%s failed: %s", what, exc or "timeout")
-            return f"{what} failed: {exc or 'timeout'}"
-
+    # -- training and cue calibration ----------------------------------------------------
     async def train(self, epochs: int) -> TrainingReport:
         """Fine-tune on every human sample so far (trainer task, off the loop); when the new
         weights go live and ``[cue_levels] recalibrate = "every"``, re-place the cue
@@ -482,6 +352,7 @@ class Daemon:
             ),
             self.cfg.arbiter,
         )
+        self.last_decision = decision
         cmd, report = apply_envelope(decision.command, snap.vehicle, self.cfg.envelope)
         self.counters.envelope = self.counters.envelope.add(report)
         self.link.send(cmd)

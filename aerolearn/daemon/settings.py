@@ -59,7 +59,7 @@ class RunConfig:
     data_dir: str = "runs/sitl"
     inference_deadline_s: float = 0.01  # a miss reuses the last action once, then holds
     episode_setup_timeout_s: float = 60.0
-    max_episode_wall_s: float = 600.0
+    max_episode_wall_s: float = 600.0  # daemon clock: wall in real time, simulated in lockstep
     torch_threads: int = 1
     pad_size_m: float = 1.0  # for the daemon's own outcome estimate on real links
     base_square_m: float = 0.5

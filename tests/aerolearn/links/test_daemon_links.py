@@ -73,6 +73,17 @@ def _near(p: StartPose, dn: float, de: float) -> StartPose:
     return StartPose(p.north_m + dn, p.east_m + de, p.altitude_m, p.yaw_rad)
 
 
+def failsafe_setpoint_age_s(vehicle: MavlinkVehicle, fs: Any) -> float:
+    """Age of the newest setpoint when the offboard-loss failsafe fired, exact: vehicle time
+    of the event minus that of the last setpoint received (none arrive after a cut). The
+    event's text rounds it to 1 ms, and 1.0004 read back as 1.0 failed ``1.0 < age``."""
+    sp = vehicle.logic.setpoint
+    assert sp is not None
+    age = fs.t_s - sp.t_s
+    assert float(fs.detail.split("age=")[1]) == pytest.approx(age, abs=6e-4)
+    return float(age)
+
+
 # -- configuration ------------------------------------------------------------------------
 
 def daemon_cfg(link_file: str, data_dir: Path, **link: Any) -> AppConfig:
@@ -389,10 +400,15 @@ async def test_mavsdk_link_cut_under_the_daemon_holds_then_fails_safe(
     vehicle = mavlink_vehicle(proxy.front_port, start, cfg, speed=1.0)
     pad = sim_pilot(cfg, vehicle.sim, seed=16)
     cues: list[tuple[float, bool]] = []
+    why: dict[float, str] = {}  # tick time → the arbiter's reason
     t_cut: list[float] = []
 
+    def on_tick(daemon: Daemon, s: Any) -> None:
+        cues.append((s.t_s, daemon.cue.alert))
+        why[s.t_s] = daemon.last_decision.reason if daemon.last_decision else ""
+
     async def session(dd: Daemon) -> None:
-        dd.on_tick = lambda daemon, s: cues.append((s.t_s, daemon.cue.alert))
+        dd.on_tick = on_tick
         flight = asyncio.create_task(dd.fly_episode(spec(EpisodeKind.AUTONOMOUS, start, 17)))
         try:
             async with asyncio.timeout(30):
@@ -410,16 +426,26 @@ async def test_mavsdk_link_cut_under_the_daemon_holds_then_fails_safe(
         await d.run(session)
     (cut,) = t_cut
     cols = d.recorder.buffer.episode_arrays(d.recorder.buffer.episodes()[-1].episode_index)
-    before = cols.source[cols.t_s < cut]
-    after = cols.t_s >= cut + cfg.telemetry.stale_s + 0.1
-    assert np.mean(before == int(Source.POLICY)) > 0.8
+    # Before the cut the policy flies; a tick it did not fly is one the daemon counted as
+    # a load effect (a missed inference deadline, telemetry delivered late), nothing else.
+    before = cols.t_s < cut
+    assert np.mean(cols.source[before] == int(Source.POLICY)) > 0.5
+    for t in cols.t_s[before & (cols.source != int(Source.POLICY))]:
+        assert why[t].startswith(("deadline missed", "telemetry stale")), why[t]
+    # Ages count from the last data received, stamped by the daemon's clock (under load
+    # MAVSDK still delivers a backlog after the cut; nothing arrives once it is drained).
+    t_v, target = d.link.tel.t_pos, d.link.tel.target
+    assert t_v is not None and target is not None and t_v > cut - 0.5
+    t_data = min(t_v, target.t_s)
+    after = cols.t_s - t_data > cfg.telemetry.stale_s
     assert after.any() and np.all(cols.source[after] == int(Source.FAILSAFE))
     assert np.all(cols.action[after] == 0.0)
-    assert all(alert for t, alert in cues if t >= cut + cfg.telemetry.stale_s + 0.1)
-    requests = [t - cut for t in d.failsafe_requests_s if t >= cut]
-    assert requests and requests[0] <= cfg.telemetry.land_s + 0.2
+    assert all(alert for t, alert in cues if t - t_data > cfg.telemetry.stale_s)
+    requests = [t for t in d.failsafe_requests_s if t > t_data]
+    land = cols.t_s[cols.t_s - t_data > cfg.telemetry.land_s]
+    assert requests and requests[0] == land[0]  # on the first tick past land_s
     fs = next(e for e in vehicle.events if e.kind == "failsafe")
-    age = float(fs.detail.split("age=")[1])
-    assert 1.0 < age <= 1.05
-    report("daemon/mavsdk cut: daemon hold request after cut s", requests[0])
+    age = failsafe_setpoint_age_s(vehicle, fs)
+    assert 1.0 < age <= 1.0 + vehicle.cfg.physics_dt_s + 1e-9  # the first step past 1 s
+    report("daemon/mavsdk cut: daemon hold request after cut s", requests[0] - cut)
     report("daemon/mavsdk cut: vehicle failsafe setpoint age s", age)

@@ -214,8 +214,12 @@ async def test_link_cut_mid_flight_holds_then_lands(
         await wait(lambda: any(e.kind == "touchdown" for e in vehicle.events), 20,
                    "failsafe landing")
     fs = next(e for e in vehicle.events if e.kind == "failsafe")
-    age = float(fs.detail.split("age=")[1])
-    assert 1.0 < age <= 1.02  # COM_OF_LOSS_T = 1 s (vehicle time)
+    sp = vehicle.logic.setpoint
+    assert sp is not None  # exact age (the event's text rounds it: 1.0004 read as 1.0)
+    age = fs.t_s - sp.t_s
+    assert float(fs.detail.split("age=")[1]) == pytest.approx(age, abs=6e-4)
+    # COM_OF_LOSS_T = 1 s (vehicle time), caught on the first physics step past it
+    assert 1.0 < age <= 1.0 + vehicle.cfg.physics_dt_s + 1e-9
     land = next(e for e in vehicle.events if "->LAND" in e.detail)
     assert land.t_s - fs.t_s == pytest.approx(2.0, abs=0.02)
     report("offboard-loss failsafe engage s (link cut)", age)
