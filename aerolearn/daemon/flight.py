@@ -16,7 +16,7 @@ from aerolearn.control import LandingController
 from aerolearn.core.clock import Clock
 from aerolearn.core.errors import LinkError
 from aerolearn.core.realtime import freeze_heap
-from aerolearn.core.types import HOLD
+from aerolearn.core.types import HOLD, LandingOutcome
 from aerolearn.daemon.arbiter import ArbiterState
 from aerolearn.daemon.episode import (
     EpisodeSpec,
@@ -52,6 +52,7 @@ class EpisodeFlow:
     _episode_done: asyncio.Event
     _episode: EpisodeStats | None
     _end_reason: str
+    _data_seen: bool
     _link_error: str
     _last_snapshot: Snapshot | None
     _episode_t0_s: float
@@ -124,6 +125,7 @@ class EpisodeFlow:
         self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
         self._episode_done.clear()
         self._end_reason = self._link_error = ""
+        self._data_seen = False
         self._last_snapshot = None
         self._episode_t0_s = self.clock.now()
         if self.cfg.run.gc_freeze:  # between flights: no full collection during this one
@@ -170,6 +172,14 @@ class EpisodeFlow:
         except (LinkError, TimeoutError) as exc:
             notes.append(f"end_episode failed: {exc or 'timeout'}")
             notes.append(await self._bounded(self.link.hold(), "hold", 5.0))
+        except asyncio.CancelledError:  # stopped while landing: still record the flight
+            notes.append("stopped during end_episode")
+            raise
+        finally:
+            self._record_outcome(stats, link_outcome, notes)
+
+    def _record_outcome(self, stats: EpisodeStats, link_outcome: LandingOutcome | None,
+                        notes: list[str]) -> None:
         if link_outcome is None:  # a real flight stack cannot tell: estimate it ourselves
             link_outcome = estimate_outcome(self._last_snapshot, self._episode_t0_s,
                                             self.cfg.run.pad_size_m, self.cfg.run.base_square_m)

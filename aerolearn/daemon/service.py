@@ -17,8 +17,9 @@ Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never 
 Every episode ends with a recorded outcome whose ``reason`` says how: the link's own end
 (touchdown, crash, the SITL's time limit), ``timeout`` (``[run] max_episode_wall_s`` on
 the daemon's clock: wall time in real time, simulated time in lockstep), ``failsafe``
-(stale data past ``land_s``: the flight stack is asked to hold, which ends the daemon's
-control of that flight), ``link lost`` or ``setup failed`` (a refused arm, a start pose
+(data that was fresh in this episode, now older than ``land_s``: the flight stack is
+asked to hold, which ends the daemon's control of that flight; data not there yet at
+the start is only held on), ``link lost`` or ``setup failed`` (a refused arm, a start pose
 not reached). Then the link's ``end_episode`` lands as it is configured to, and the
 session goes on. The failsafe hold runs inside the episode that asked for it, never later.
 
@@ -129,6 +130,7 @@ class Daemon(EpisodeFlow):
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
         self._end_reason = ""  # why the daemon ended the episode ("" = the link's own end)
+        self._data_seen = False  # fresh data this episode (a loss needs something to lose)
         self._link_error = ""  # the link task's last LinkError (real time: restarted)
         self.link_errors = 0
         self.failsafe_requests_s: list[float] = []  # daemon-clock times of hold/land requests
@@ -362,7 +364,8 @@ class Daemon(EpisodeFlow):
         self._account(ep, decision.source, est)
         if self.on_tick is not None:
             self.on_tick(self, sample)
-        if decision.request_land:  # the flight stack takes over: this flight is over
+        self._data_seen = self._data_seen or not snap.land
+        if decision.request_land and self._data_seen:  # data lost: the flight stack takes over
             self.failsafe_requests_s.append(now_s)
             self._end(f"failsafe: {decision.reason}")
         elif self._finished(snap, now_s, ep):
