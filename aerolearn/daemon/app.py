@@ -59,9 +59,10 @@ def _gamepad_for(cfg: AppConfig, link: Any) -> Any:
     return make_gamepad(cfg.gamepad, pilot=pilot, truth=truth)
 
 
-def _link_for(cfg: AppConfig, clock: Clock) -> Any:
-    """The configured link; beside a real one, wrapped with the pad camera's truth."""
-    _, link_cls = cfg.link_classes()
+def _link_for(cfg: AppConfig, clock: Clock, link_cls: Any = None) -> Any:
+    """The configured link (or ``link_cls`` built the same way); beside a real one, wrapped
+    with the pad camera's truth."""
+    link_cls = link_cls or cfg.link_classes()[1]
     link = link_cls(cfg.link, clock, tick_hz=cfg.run.tick_hz, seed=cfg.run.seed)
     if cfg.truth.source == "pad_camera":
         if cfg.link_type == "sim":
@@ -86,10 +87,12 @@ async def open_daemon(
     *,
     gamepad: Any = None,
     cues: Any = None,
+    link_cls: Any = None,
 ) -> AsyncIterator[Daemon]:
     """Build every part, recover the dataset, load the last good policy; close on exit.
 
-    ``gamepad`` / ``cues`` replace the configured backends (tests, tools)."""
+    ``gamepad`` / ``cues`` / ``link_cls`` (a class built like the configured link's)
+    replace the configured backends (tests, tools)."""
     pin_threads(cfg.run.torch_threads)
     root = Path(data_dir or cfg.run.data_dir)
     try:
@@ -97,7 +100,7 @@ async def open_daemon(
     except OSError as exc:
         raise _data_dir_error(cfg, root, exc) from None
     clock = _clock_for(cfg)
-    link = _link_for(cfg, clock)
+    link = _link_for(cfg, clock, link_cls)
     gamepad = gamepad if gamepad is not None else _gamepad_for(cfg, link)
     try:
         cues = cues if cues is not None else make_cue_sink(cfg.cues)

@@ -7,11 +7,21 @@ Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never 
 * ``arbiter`` — the 50 Hz tick: telemetry snapshot → gamepad → policy/baseline →
   arbitration → safety envelope → ``link.send`` → record → cue;
 * ``inference`` — Monte Carlo Dropout on the newest state, answering the tick within a
-  deadline (a miss reuses the last action for one tick, then holds);
+  deadline in real time (a miss reuses the last action for one tick, then holds); in
+  lockstep the tick always waits for the answer, so a loaded machine changes nothing;
 * ``cues`` — shows the newest cue on the operator's LEDs/buzzer/terminal;
 * ``trainer`` — fine-tunes the policy off the loop (worker process) when asked, validates
   and swaps the new weights in between two ticks;
 * ``session`` — the episode manager driving the whole thing (:mod:`aerolearn.experiments.session`).
+
+Every episode ends with a recorded outcome whose ``reason`` says how: the link's own end
+(touchdown, crash, the SITL's time limit), ``timeout`` (``[run] max_episode_wall_s`` on
+the daemon's clock: wall time in real time, simulated time in lockstep), ``failsafe``
+(data that was fresh in this episode, now older than ``land_s``: the flight stack is
+asked to hold, which ends the daemon's control of that flight; data not there yet at
+the start is only held on), ``link lost`` or ``setup failed`` (a refused arm, a start pose
+not reached). Then the link's ``end_episode`` lands as it is configured to, and the
+session goes on. The failsafe hold runs inside the episode that asked for it, never later.
 
 Nothing on the tick path blocks: disk writes go through the recorder's writer thread,
 training through the trainer's worker process, and cue output through its own task.
@@ -28,8 +38,11 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import TypeVar
 
+import numpy as np
+
 from aerolearn.control import LandingController
 from aerolearn.core.clock import Clock
+from aerolearn.core.errors import LinkError
 from aerolearn.core.realtime import (
     freeze_heap,
     restore_normal_scheduling,
@@ -37,7 +50,14 @@ from aerolearn.core.realtime import (
     set_priority,
     thaw_heap,
 )
-from aerolearn.core.types import HOLD, CueState, EpisodeKind, Sample, Source, VelocityCommand
+from aerolearn.core.types import (
+    HOLD,
+    CueState,
+    EpisodeKind,
+    Sample,
+    Source,
+    VelocityCommand,
+)
 from aerolearn.cues import CueSink
 from aerolearn.cues.levels import (
     CueMemory,
@@ -51,13 +71,14 @@ from aerolearn.daemon.envelope import apply_envelope
 from aerolearn.daemon.episode import (
     EpisodeSpec,
     EpisodeStats,
+    TargetRangeCheck,
     TickCounters,
     control_input,
-    episode_meta,
     estimate_outcome,
     make_sample,
     state_of,
 )
+from aerolearn.daemon.flight import EpisodeFlow
 from aerolearn.daemon.sdnotify import Notifier
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
@@ -66,14 +87,16 @@ from aerolearn.gamepads import Gamepad
 from aerolearn.learning.policy_runtime import PolicyRuntime, TrainingReport
 from aerolearn.learning.uncertainty import Estimate
 from aerolearn.links.base import Link
+from aerolearn.links.mavlink_target import envelope_range_m
 
 __all__ = ["Daemon", "EpisodeSpec", "EpisodeStats", "estimate_outcome"]
 
 log = logging.getLogger("aerolearn.service")
 T = TypeVar("T")
+CALIBRATION_CHUNK = 64  # states per thread call of a cue calibration (a stop waits ≤ 1 chunk)
 
 
-class Daemon:
+class Daemon(EpisodeFlow):
     """Owns the tasks and the shared state; the session drives it episode by episode."""
 
     def __init__(
@@ -107,9 +130,14 @@ class Daemon:
         self._active = asyncio.Event()
         self._episode_done = asyncio.Event()
         self._episode: EpisodeStats | None = None
-        self._failsafe = asyncio.Event()
+        self._end_reason = ""  # why the daemon ended the episode ("" = the link's own end)
+        self._data_seen = False  # fresh data this episode (a loss needs something to lose)
+        self._link_error = ""  # the link task's last LinkError (real time: restarted)
+        self.link_errors = 0
         self.failsafe_requests_s: list[float] = []  # daemon-clock times of hold/land requests
         self._nan_state = (math.nan,) * cfg.features.n_inputs
+        env = cfg.envelope
+        self.target_check = TargetRangeCheck(envelope_range_m(env.geofence_half_m, env.ceiling_m))
         self._last_snapshot: Snapshot | None = None
         self._episode_t0_s = 0.0
         self._infer_q: asyncio.Queue[tuple[tuple[float, ...], asyncio.Future[Estimate]]] = (
@@ -118,6 +146,7 @@ class Daemon:
         self._stop = asyncio.Event()
         self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
+        self.last_decision: Decision | None = None  # the arbiter's, for on_tick observers
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
         self.notifier = Notifier.from_env()  # systemd READY/WATCHDOG (no-op off systemd)
 
@@ -137,12 +166,11 @@ class Daemon:
         try:
             async with asyncio.TaskGroup() as tg:
                 workers = [
-                    tg.create_task(self.link.run(), name="telemetry"),
+                    tg.create_task(self._link_loop(), name="telemetry"),
                     tg.create_task(self._tick_loop(), name="arbiter"),
                     tg.create_task(self._inference_loop(), name="inference"),
                     tg.create_task(self._cue_loop(), name="cues"),
                     tg.create_task(self.policy.run(), name="trainer"),
-                    tg.create_task(self._failsafe_loop(), name="failsafe"),
                 ]
                 main = tg.create_task(self._session_until_stop(session), name="session")
                 self.notifier.ready(f"link {self.cfg.link_type} up")
@@ -229,68 +257,7 @@ class Daemon:
         await self.recorder.aclose()
         await self.policy.aclose()
 
-    # -- episodes -------------------------------------------------------------------------
-    async def fly_episode(self, spec: EpisodeSpec) -> EpisodeStats:
-        """Fly one episode to its end (touchdown, crash, timeout) and record it."""
-        configure = getattr(self.link, "configure_episode", None)
-        if configure is not None:
-            configure(seed=spec.seed, pad=spec.pad)
-        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
-            await self.link.start_episode(spec.start)
-        set_mode = getattr(self.gamepad, "set_mode", None)
-        if set_mode is not None:
-            set_mode(spec.pilot_mode, spec.seed)
-        ctrl = self.baselines.get(spec.controller)
-        if ctrl is not None:
-            ctrl.reset()
-        await self.policy.refresh_masks()
-        index = self.recorder.begin_episode(spec.kind, episode_meta(spec, self.policy.version))
-        self.intake = Intake(self.cfg.telemetry)
-        self._arbiter = ArbiterState()
-        self._reset_cue()  # a buzzer held over from the last flight must not cue this one
-        self._episode = EpisodeStats(spec=spec, index=index, policy_version=self.policy.version)
-        self._episode_done.clear()
-        self._last_snapshot = None
-        self._episode_t0_s = self.clock.now()
-        if self.cfg.run.gc_freeze:  # between flights: no full collection during this one
-            freeze_heap()
-        self._next_tick_s = self.clock.now()
-        stats = self._episode
-        self._active.set()
-        try:
-            await self._wait_episode_end()
-        except BaseException:  # stopped (signal, timeout, error): keep what was flown
-            self._active.clear()
-            self.link.send(HOLD)
-            self.recorder.end_episode(None, interrupted=True)
-            self._episode = None
-            raise
-        self._active.clear()
-        self.link.send(HOLD)
-        async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):
-            stats.outcome = await self.link.end_episode()
-        if stats.outcome is None:  # a real flight stack cannot tell: estimate it ourselves
-            stats.outcome = estimate_outcome(self._touchdown_snapshot(), self._episode_t0_s,
-                                             self.cfg.run.pad_size_m, self.cfg.run.base_square_m)
-        self.recorder.end_episode(stats.outcome)
-        self._episode = None
-        return stats
-
-    def _touchdown_snapshot(self) -> Snapshot | None:
-        """The link's newest state after ``end_episode`` (on the ground: a link may end the
-        episode low over the pad and land after it, as MAVSDK's ``land_below_m`` does)."""
-        self.intake.update_vehicle(self.link.latest_vehicle())
-        self.intake.update_target(self.link.latest_target())
-        snap = self.intake.snapshot(self.clock.now())
-        return snap if snap.vehicle is not None and snap.target is not None else (
-            self._last_snapshot)
-
-    async def _wait_episode_end(self) -> None:
-        # The tick sets the event; the bound is generous wall time (lockstep runs fast).
-        limit = self.cfg.run.max_episode_wall_s
-        async with asyncio.timeout(limit):
-            await self._episode_done.wait()
-
+    # -- training and cue calibration ----------------------------------------------------
     async def train(self, epochs: int) -> TrainingReport:
         """Fine-tune on every human sample so far (trainer task, off the loop); when the new
         weights go live and ``[cue_levels] recalibrate = "every"``, re-place the cue
@@ -305,7 +272,7 @@ class Daemon:
         most recent autonomous states (interventions shrink the uncertainty, so thresholds
         fixed on the first policy would otherwise fall silent)."""
         x = self.recorder.buffer.recent_states(EpisodeKind.AUTONOMOUS, 3000)
-        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        u = await self._uncertainties(x)
         if len(u) < 2:
             return None
         lv = self.cfg.cue_levels
@@ -316,13 +283,27 @@ class Daemon:
     async def calibrate_cues(self) -> CueThresholds | None:
         """Cue thresholds from the policy's uncertainty on the demonstration states."""
         x, _ = self.recorder.buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
-        u = await asyncio.to_thread(self.policy.uncertainties, x)
+        u = await self._uncertainties(x)
         if len(u) < 2:
             return None
         lv = self.cfg.cue_levels
         self.thresholds = calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile)
         log.info("cue thresholds calibrated: %s", self.thresholds)
         return self.thresholds
+
+    async def _uncertainties(self, states: np.ndarray, max_states: int = 1500) -> np.ndarray:
+        """The policy's uncertainty on (a subsample of) ``states``, off the loop in chunks of
+        :data:`CALIBRATION_CHUNK`: a stop abandons the rest after at most one chunk (the
+        process does not wait for a whole batch at exit). Same rows, same values as one
+        ``PolicyRuntime.uncertainties`` call."""
+        x = states[:: max(1, len(states) // max_states)]
+        parts: list[np.ndarray] = []
+        for i in range(0, len(x), CALIBRATION_CHUNK):
+            if self._stop.is_set():
+                return np.empty(0)
+            chunk = x[i:i + CALIBRATION_CHUNK]
+            parts.append(await asyncio.to_thread(self.policy.uncertainties, chunk, len(chunk)))
+        return np.concatenate(parts) if parts else np.empty(0)
 
     # -- the tick -------------------------------------------------------------------------
     async def _tick_loop(self) -> None:
@@ -355,8 +336,11 @@ class Daemon:
     async def _tick(self, now_s: float) -> None:
         ep = self._episode
         assert ep is not None
+        if self._link_error:
+            self._end(f"link lost: {self._link_error}")
+            return
         self.intake.update_vehicle(self.link.latest_vehicle())
-        self.intake.update_target(self.link.latest_target())
+        self.intake.update_target(self.target_check(self.link.latest_target()))
         snap = self.intake.snapshot(now_s)
         self._last_snapshot = snap
         x = state_of(snap, self.cfg.features)
@@ -381,19 +365,22 @@ class Daemon:
             ),
             self.cfg.arbiter,
         )
+        self.last_decision = decision
         cmd, report = apply_envelope(decision.command, snap.vehicle, self.cfg.envelope)
         self.counters.envelope = self.counters.envelope.add(report)
         self.link.send(cmd)
-        if decision.request_land and not self._failsafe.is_set():
-            self._failsafe.set()
         self._update_cue(now_s, est, decision.alert)
         sample = self._sample(now_s, ep, x, cmd, decision, est)
         self.recorder.record(sample)
         self._account(ep, decision.source, est)
         if self.on_tick is not None:
             self.on_tick(self, sample)
-        if self._finished(snap, now_s, ep):
-            self._episode_done.set()
+        self._data_seen = self._data_seen or not snap.land
+        if decision.request_land and self._data_seen:  # data lost: the flight stack takes over
+            self.failsafe_requests_s.append(now_s)
+            self._end(f"failsafe: {decision.reason}")
+        elif self._finished(snap, now_s, ep):
+            self._end("")
 
     def _autonomous_command(
         self, spec: EpisodeSpec, snap: Snapshot, est: Estimate | None
@@ -409,13 +396,16 @@ class Daemon:
 
     async def _estimate(self, x: tuple[float, ...]) -> Estimate | None:
         """Ask the inference task; None if it misses the deadline (the arbiter then reuses
-        the last action for at most one tick, then holds)."""
+        the last action for at most one tick, then holds). In lockstep there is no deadline:
+        the answer is always waited for (the inference task computes it on this loop, so it
+        always comes), and the wall clock never changes what is flown."""
         fut: asyncio.Future[Estimate] = asyncio.get_running_loop().create_future()
         if self._infer_q.full():
             self._infer_q.get_nowait()
         self._infer_q.put_nowait((x, fut))
         try:
-            async with asyncio.timeout(self.cfg.run.inference_deadline_s):
+            deadline = None if self.clock.lockstep else self.cfg.run.inference_deadline_s
+            async with asyncio.timeout(deadline):
                 return await asyncio.shield(fut)
         except (TimeoutError, asyncio.CancelledError):
             if not fut.cancelled() and not fut.done():
@@ -425,18 +415,20 @@ class Daemon:
             self.counters.inference_misses += 1
             return None
 
-    async def _failsafe_loop(self) -> None:
-        """Flight-stack hold/land when the arbiter asks (stale telemetry beyond land_s)."""
+    async def _link_loop(self) -> None:
+        """The link's own task. In real time a LinkError there (a board gone silent) ends
+        the episode in flight as "link lost" and the task is restarted a second later; the
+        daemon goes on. In lockstep it is a bug and stops the daemon."""
         while True:
-            await self._failsafe.wait()
-            log.warning("failsafe: asking the flight stack to hold/land")
-            self.failsafe_requests_s.append(self.clock.now())
             try:
-                async with asyncio.timeout(5.0):
-                    await self.link.hold()
-            except Exception as exc:
-                log.error("failsafe hold failed: %s", exc)
-            self._failsafe.clear()
+                await self.link.run()
+                return
+            except LinkError as exc:
+                if self.clock.lockstep:
+                    raise
+                self.link_errors += 1
+                self._link_error = str(exc)
+                log.error("link task failed (%s); restarting it in 1 s", exc)
             await asyncio.sleep(1.0)
 
     async def _inference_loop(self) -> None:
