@@ -343,6 +343,12 @@ def read_episodes_jsonl(path: str | Path) -> tuple[list[EpisodeRecord], int]:
     return records, dropped
 
 
+def read_unflown(root: str | Path) -> list[EpisodeRecord]:
+    """Episodes that ended before their first tick, with the reason (meta/unflown.jsonl)."""
+    records, _ = read_episodes_jsonl(Path(root) / "meta" / "unflown.jsonl")
+    return records
+
+
 def _unit(name: str) -> str:
     for suffix, unit in (("_rad_s", "rad/s"), ("_mps", "m/s"), ("_m", "m"), ("_rad", "rad"),
                          ("_s", "s")):
@@ -402,14 +408,23 @@ class DatasetWriter:
         self.refused: dict[int, EpisodeRecord] = {}
         for sub in ("data", "meta"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)
+        # Episodes that ended before their first tick (arm refused, start not reached):
+        # no data file, but their outcome is kept in meta/unflown.jsonl.
+        self.unflown = {r.episode_index: r for r in read_unflown(self.root)}
 
     def write_episode(self, columns: SampleColumns, record: EpisodeRecord) -> None:
         """Parquet file first (skipped on a retry once durable), then meta/; raises on I/O error.
 
-        An episode without ticks writes no file (and no line)."""
+        An episode without ticks writes no file and no episodes.jsonl line; if it has an
+        outcome (why it was not flown) that goes to meta/unflown.jsonl."""
         if record.episode_index not in self.records and len(columns):
             sha = write_episode_file(self.root, columns, record, self.io)
             self.records[record.episode_index] = dataclasses.replace(record, sha256=sha)
+        elif not len(columns) and record.outcome is not None:
+            self.unflown[record.episode_index] = record
+            lines = "".join(json.dumps(self.unflown[i].to_json()) + "\n"
+                            for i in sorted(self.unflown)).encode()
+            atomic_write(self.io, self.root / "meta" / "unflown.jsonl", lines)
         self.write_meta()
 
     def write_meta(self) -> None:

@@ -28,6 +28,7 @@ from aerolearn.data.dataset import (
     read_episode,
     read_episode_record,
     read_episodes_jsonl,
+    read_unflown,
 )
 
 
@@ -55,6 +56,7 @@ class DatasetInfo:
     meta_consistent: bool  # episodes.jsonl matches the Parquet files
     unreadable: tuple[str, ...] = ()  # refused episode files: "name: reason" (not counted above)
     discarded_journals: tuple[str, ...] = ()  # journals set aside as *.corrupt (episodes lost)
+    unflown: tuple[str, ...] = ()  # episodes that ended before their first tick: "index: why"
 
     def __str__(self) -> str:
         kinds = ", ".join(f"{k.name.lower()} {self.episodes_by_kind[k]}" for k in EpisodeKind)
@@ -73,6 +75,10 @@ class DatasetInfo:
             f"  outcomes: {self.ended_with_outcome} reported, {self.landed} landed, "
             f"{self.on_pad} on the pad, mean radial error {r}",
         ]
+        if self.unflown:
+            lines.append(f"  not flown: {len(self.unflown)} episodes ended before their first "
+                         "tick (meta/unflown.jsonl):")
+            lines += [f"    {u}" for u in self.unflown]
         if self.unrecovered_journals:
             lines.append(f"  unrecovered journals: {self.unrecovered_journals} "
                          "(recovered on the next start)")
@@ -127,6 +133,8 @@ def dataset_info(root: str | Path) -> DatasetInfo:
         meta_consistent=consistent, unreadable=tuple(unreadable),
         discarded_journals=tuple(sorted(p.name for p in
                                         (root / "journal").glob("*.journal.corrupt"))),
+        unflown=tuple(f"episode {r.episode_index}: {r.outcome.reason if r.outcome else '?'}"
+                      for r in read_unflown(root)),
     )
 
 

@@ -21,7 +21,7 @@ from aerolearn.core.types import EpisodeKind, StartPose, TargetState, VehicleSta
 from aerolearn.daemon.app import open_daemon
 from aerolearn.daemon.service import Daemon, EpisodeSpec, EpisodeStats
 from aerolearn.daemon.settings import AppConfig, load_settings
-from aerolearn.data.dataset import episode_files, read_episode_record
+from aerolearn.data.dataset import episode_files, read_episode_record, read_unflown
 from aerolearn.links.sim_link import SimLink
 from sitl.world.pad import PadConfig
 
@@ -127,8 +127,12 @@ def _fly(cfg: AppConfig, tmp_path: Path, plan: dict[int, str], n: int,
 
 
 def _recorded_reasons(tmp_path: Path) -> list[str]:
-    files = sorted(episode_files(tmp_path / "dataset").items())
-    return [read_episode_record(p).outcome.reason for _, p in files]  # type: ignore[union-attr]
+    """Every episode's recorded reason, by index: flown ones from their files, episodes
+    that ended before their first tick from meta/unflown.jsonl."""
+    root = tmp_path / "dataset"
+    recs = {i: read_episode_record(p) for i, p in episode_files(root).items()}
+    recs.update({r.episode_index: r for r in read_unflown(root)})
+    return [recs[i].outcome.reason for i in sorted(recs)]  # type: ignore[union-attr]
 
 
 def test_timeout_ends_each_episode_with_a_recorded_outcome(tmp_path: Path) -> None:
@@ -187,6 +191,10 @@ def test_arm_refusal_is_a_recorded_episode_not_a_traceback(tmp_path: Path) -> No
     assert not first.landed and stats[0].ticks == 0
     assert second.landed and stats[1].index == stats[0].index + 1
     assert _recorded_reasons(tmp_path) == [first.reason, "touchdown"]
+    from aerolearn.data.dataset_info import dataset_info
+
+    info = dataset_info(tmp_path / "dataset")
+    assert info.unflown == (f"episode 0: {first.reason}",) and "not flown: 1" in str(info)
 
 
 def test_link_task_failure_in_real_time_ends_the_episode_and_the_link_restarts(
