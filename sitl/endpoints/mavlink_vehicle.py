@@ -29,7 +29,8 @@ disarms after COM_DISARM_LAND and a new take-off starts the next episode (seed +
 Ignored and counted (``counters``): malformed datagrams, unknown ids, messages carrying our
 own system *and* component id, from system ids outside ``allowed_sysids``, or addressed to
 another system (a companion computer legitimately shares the vehicle's system id),
-setpoints with an unsupported frame/type_mask or non-finite values. Disarming in the air
+setpoints with an unsupported frame/type_mask or non-finite values, refused commands and
+PARAM_SETs (unknown name, value out of range). Disarming in the air
 is refused even with the force code (the SITL never drops the vehicle).
 """
 
@@ -95,7 +96,8 @@ class VehicleCounters:
     commands: int = 0
     unsupported_commands: int = 0
     overruns: int = 0  # loop iterations that finished after their wall-clock deadline
-    denied_commands: int = 0  # out-of-range command parameters (message interval, ...)
+    denied_commands: int = 0  # refused commands (out-of-range parameters, wrong state)
+    denied_params: int = 0  # PARAM_SET of an unknown name or a value out of range
 
 
 MAX_INTERVAL_US = 60e6  # a stream slower than once a minute is a unit error
@@ -191,7 +193,7 @@ class MavlinkVehicle:
         c = self.counters
         parts = {"foreign": c.foreign, "unsupported_sp": c.unsupported_setpoints,
                  "bad_sp": c.bad_setpoints, "unsupported_cmd": c.unsupported_commands,
-                 "denied_cmd": c.denied_commands}
+                 "denied_cmd": c.denied_commands, "denied_param": c.denied_params}
         for key in ("malformed", "unknown", "send_errors"):
             parts[key] = sum(getattr(ep.counters, key) for ep in self.endpoints)
         return " ".join(f"{k}={v}" for k, v in parts.items() if v)
@@ -257,12 +259,15 @@ class MavlinkVehicle:
             elif verdict == "bad":
                 self.counters.bad_setpoints += 1
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            for reply in self._enc.param_replies(msg, self.logic):
+            replies, refused = self._enc.param_replies(msg, self.logic)
+            self.counters.denied_params += refused
+            for reply in replies:
                 ep.send(reply)
         elif kind == "SET_MODE":  # legacy mode change (some ground stations)
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
-            self.logic.on_command(176, (float(msg.base_mode), main, sub) + (math.nan,) * 4,
-                                  self.t_s)
+            result = self.logic.on_command(176, (float(msg.base_mode), main, sub) +
+                                           (math.nan,) * 4, self.t_s)
+            self.counters.denied_commands += result != self._mav2.MAV_RESULT_ACCEPTED
         elif kind == "PING" and msg.target_system == 0:
             ep.send(self._mav2.MAVLink_ping_message(msg.time_usec, msg.seq,
                                                     msg.get_srcSystem(), msg.get_srcComponent()))
@@ -301,6 +306,8 @@ class MavlinkVehicle:
             result = self.logic.on_command(cmd, params, self.t_s)
         if result == m.MAV_RESULT_UNSUPPORTED:
             self.counters.unsupported_commands += 1
+        elif result != m.MAV_RESULT_ACCEPTED:
+            self.counters.denied_commands += 1
         ep.send(m.MAVLink_command_ack_message(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
@@ -313,7 +320,6 @@ class MavlinkVehicle:
             return int(m.MAV_RESULT_DENIED)
         if interval_us > MAX_INTERVAL_US or (msg_id == m.MAVLINK_MSG_ID_HEARTBEAT and not (
                 0 <= interval_us <= 1e6)):
-            self.counters.denied_commands += 1
             return int(m.MAV_RESULT_DENIED)
         if interval_us < 0:
             self._streams[msg_id] = 0.0

@@ -87,10 +87,12 @@ class LogicConfig:
         check_range("of_loss_timeout_s", self.of_loss_timeout_s, 0.1, 60.0)
         check_range("setpoint_stale_s", self.setpoint_stale_s, 0.05, self.of_loss_timeout_s)
         check_range("hold_then_land_s", self.hold_then_land_s, 0.0, 600.0)
-        for key in ("disarm_after_land_s", "disarm_preflight_s", "land_speed_mps",
-                    "takeoff_speed_mps", "max_speed_mps", "position_gain_per_s",
-                    "yaw_gain_per_s", "max_yaw_rate_rad_s"):
-            check_positive(key, getattr(self, key))
+        for key, hi in (("disarm_after_land_s", 600.0), ("disarm_preflight_s", 600.0),
+                        ("land_speed_mps", 5.0), ("takeoff_speed_mps", 5.0),
+                        ("max_speed_mps", 20.0), ("position_gain_per_s", 10.0),
+                        ("yaw_gain_per_s", 10.0), ("max_yaw_rate_rad_s", 10.0)):
+            check_positive(key, getattr(self, key))  # upper bounds: PX4's parameter maxima
+            check_range(key, getattr(self, key), None, hi, "a multirotor's scale")
         check_range("home_lat_deg", self.home_lat_deg, -89.0, 89.0)
         check_range("home_lon_deg", self.home_lon_deg, -180.0, 180.0)
 

@@ -156,26 +156,26 @@ class TelemetryEncoder:
         return int(lat * 1e7), int(lon * 1e7), int((c.home_alt_m - ned[2]) * 1000)
 
     # -- parameters ---------------------------------------------------------------------
-    def param_replies(self, msg: Any, lg: FlightLogic) -> list[Any]:
-        """PARAM_VALUE answers to a PARAM_REQUEST_LIST / _READ / _SET (none if unknown)."""
+    def param_replies(self, msg: Any, lg: FlightLogic) -> tuple[list[Any], bool]:
+        """PARAM_VALUE answers to a PARAM_REQUEST_LIST / _READ / _SET (none if unknown), and
+        whether a PARAM_SET was refused (unknown name, non-finite or out-of-range value)."""
         names = list(PARAMS)
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
-            return [self._param_value(n, names, lg) for n in names]
+            return [self._param_value(n, names, lg) for n in names], False
         if kind == "PARAM_REQUEST_READ":
             if 0 <= msg.param_index < len(names):
-                return [self._param_value(names[msg.param_index], names, lg)]
+                return [self._param_value(names[msg.param_index], names, lg)], False
             name = _param_name(msg.param_id)
-            return [self._param_value(name, names, lg)] if name in PARAMS else []
+            return ([self._param_value(name, names, lg)] if name in PARAMS else []), False
         name = _param_name(msg.param_id)
         if name not in PARAMS:
-            return []
+            return [], True
         value = msg.param_value
         if PARAMS[name][1] == 6 and msg.param_type == 6:  # PX4 packs ints bytewise
             value = float(struct.unpack("<i", struct.pack("<f", value))[0])
-        if math.isfinite(value):
-            lg.set_param(name, value)
-        return [self._param_value(name, names, lg)]
+        ok = math.isfinite(value) and lg.set_param(name, value)
+        return [self._param_value(name, names, lg)], not ok
 
     def _param_value(self, name: str, names: list[str], lg: FlightLogic) -> Any:
         ptype = PARAMS[name][1]

@@ -18,8 +18,10 @@ THROTTLE (the simulator's attitude mode), ROLLRATE_PITCHRATE_YAWRATE_THROTTLE (r
 integrated into an attitude setpoint) and PASS_THROUGH (accepted, but the SITL has no
 mixer-level input: counted in ``counters.passthrough`` and flown as RC) — and only while
 fresh: a command older than OFFBOARD_TIMEOUT (100 ms) hands control to RC. Other modes,
-other senders (system id ≠ ``companion_sysid``) and malformed datagrams are ignored and
-counted. Ignored channels (``ignore`` bits) take the RC value.
+other senders (system id ≠ ``companion_sysid``), non-finite or absurd channels
+(``CHANNEL_LIMITS``), out-of-range PARAM_SETs (``PARAM_LIMITS``) and malformed datagrams
+are ignored and counted (``counters``, :meth:`drop_summary`). Ignored channels (``ignore``
+bits) take the RC value.
 
 RC is a simulated safety pilot: the vehicle starts armed and hovering at the start pose
 (ROSflight arms only from the transmitter), and whenever RC has control the pilot brings
@@ -50,6 +52,13 @@ from sitl.endpoints.px4_emulation import VehicleEvent
 from sitl.endpoints.px4_inputs import euler_from_quat
 
 MODE_PASS_THROUGH, MODE_RATE, MODE_ANGLE = 0, 1, 2
+#: per mode, the largest |x|, |y| and |z| an OFFBOARD_CONTROL may carry (F must be in 0..1):
+#: finite but absurd channels (1e30 rad) are refused like NaN, not flown
+CHANNEL_LIMITS = {MODE_PASS_THROUGH: (1.0, 1.0), MODE_RATE: (20.0, 20.0),
+                  MODE_ANGLE: (math.pi / 2, 20.0)}
+#: the values a PARAM_SET may give the board's parameters (others are refused, counted)
+PARAM_LIMITS = {"RC_MAX_THR": (0.0, 1.0), "OFFBOARD_TIMEOUT": (1.0, 10000.0),
+                "PRIMARY_MIXER": (0.0, 20.0), "FAILSAFE_THR": (0.0, 1.0)}
 DEFAULT_START = StartPose(north_m=0.0, east_m=-2.0, altitude_m=1.5, yaw_rad=0.0)
 
 
@@ -117,7 +126,8 @@ class BoardCounters:
     offboard: int = 0  # OFFBOARD_CONTROL accepted
     rejected_mode: int = 0  # modes 3..5 and unknown
     passthrough: int = 0
-    bad_values: int = 0  # non-finite channels
+    bad_values: int = 0  # non-finite or out-of-range channels
+    denied: int = 0  # PARAM_SET of an unknown name or out-of-range value, unknown commands
     foreign: int = 0
     commands: int = 0
     overruns: int = 0
@@ -242,6 +252,7 @@ class RosflightVehicle:
         elif kind == "ROSFLIGHT_CMD":
             self.counters.commands += 1
             ok = 1 if msg.command <= self.d.ROSFLIGHT_CMD_WRITE_PARAMS else 0
+            self.counters.denied += 1 - ok
             self.board.send(self.d.MAVLink_rosflight_cmd_ack_message(msg.command, ok))
         elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg)
@@ -253,11 +264,18 @@ class RosflightVehicle:
 
     def _on_param(self, msg: Any) -> None:
         name = msg.param_id.split("\x00", 1)[0] if isinstance(msg.param_id, str) else ""
+        is_set = msg.get_type() == "PARAM_SET"
         if name not in self.params:
+            self.counters.denied += is_set
             return
         ptype = 9 if isinstance(self.cfg.params[name], float) else 6  # REAL32 | INT32
-        if msg.get_type() == "PARAM_SET":
-            self.params[name] = decode_param(msg.param_value, ptype)
+        if is_set:
+            value = decode_param(msg.param_value, ptype)
+            lo, hi = PARAM_LIMITS[name]
+            if lo <= value <= hi:  # False for NaN too
+                self.params[name] = value
+            else:
+                self.counters.denied += 1
         names = sorted(self.params)
         self.board.send(self.d.MAVLink_param_value_message(
             name.encode(), encode_param(self.params[name], ptype), ptype, len(names),
@@ -272,7 +290,9 @@ class RosflightVehicle:
         if msg.mode not in (MODE_PASS_THROUGH, MODE_RATE, MODE_ANGLE):
             self.counters.rejected_mode += 1
             return
-        if not all(math.isfinite(v) for v in ch):
+        xy, z = CHANNEL_LIMITS[msg.mode]
+        if not (all(math.isfinite(v) for v in ch) and abs(ch[0]) <= xy and abs(ch[1]) <= xy
+                and abs(ch[2]) <= z and 0.0 <= ch[3] <= 1.0):
             self.counters.bad_values += 1
             return
         if msg.mode == MODE_PASS_THROUGH:
@@ -280,6 +300,14 @@ class RosflightVehicle:
         self.counters.offboard += 1
         ch = (ch[0], ch[1], ch[2], ch[3] * self.params["RC_MAX_THR"])
         self._cmd = (self.t_s, msg.mode, ignore, ch)
+
+    def drop_summary(self) -> str:
+        """One line of what the board ignored or refused, board and wire level ("" if none)."""
+        c, w = self.counters, self.board.counters
+        parts = {"foreign": c.foreign, "rejected_mode": c.rejected_mode,
+                 "bad_values": c.bad_values, "denied": c.denied, "malformed": w.malformed,
+                 "unknown": w.unknown}
+        return " ".join(f"{k}={v}" for k, v in parts.items() if v)
 
     def _event(self, kind: str, detail: str = "") -> None:
         self.events.append(VehicleEvent(self.t_s, kind, detail))

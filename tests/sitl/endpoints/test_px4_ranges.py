@@ -11,6 +11,7 @@ import asyncio
 import math
 from typing import Any
 
+import pytest
 from pymavlink.dialects.v20 import common as m
 
 from aerolearn.core.types import StartPose
@@ -19,6 +20,8 @@ from sitl.endpoints.mavlink_vehicle import MavlinkVehicle, MavlinkVehicleConfig
 from sitl.endpoints.px4_emulation import LogicConfig
 from sitl.endpoints.px4_inputs import MAX_SPEED_MPS, decode_setpoint
 from sitl.sim import PadConfig, SimConfig, Simulator
+
+pytestmark = pytest.mark.faults  # the fault-injection suite (tests/faults/README.md)
 
 
 def test_absurd_setpoints_are_bad_and_body_frd_is_unsupported_as_on_px4() -> None:
@@ -74,8 +77,8 @@ async def test_absurd_commands_are_denied_counted_and_reported(free_port: Any, r
     assert intervals == [m.MAV_RESULT_DENIED, m.MAV_RESULT_DENIED, m.MAV_RESULT_ACCEPTED]
     assert acks(m.MAV_CMD_NAV_TAKEOFF) == [m.MAV_RESULT_DENIED]
     assert not vehicle.logic.flying
-    assert vehicle.counters.denied_commands == 2 and vehicle.counters.bad_setpoints == 1
+    assert vehicle.counters.denied_commands == 3 and vehicle.counters.bad_setpoints == 1
     assert n_hb_after - n_hb >= 4
     texts = [x.text for x in msgs if x.get_type() == "STATUSTEXT"]
-    assert any("denied_cmd=2" in t and "bad_sp=1" in t for t in texts), texts
-    assert "denied_cmd=2" in vehicle.drop_summary()
+    assert any("denied_cmd=3" in t and "bad_sp=1" in t for t in texts), texts
+    assert "denied_cmd=3" in vehicle.drop_summary()
