@@ -34,6 +34,15 @@ from aerolearn.core.types import TargetState
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+#: range checks on what arrives: a pad or a mocap position farther than this from the
+#: vehicle / origin, or a mocap speed above this, is a unit error or an attack, not data
+MAX_TARGET_M = 1000.0
+MAX_MOCAP_SPEED_MPS = 100.0
+
+
+def sane(values: tuple[float, ...] | list[float], limit: float) -> bool:
+    """All finite and within ±``limit``."""
+    return all(math.isfinite(v) and abs(v) <= limit for v in values)
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,8 +237,9 @@ def heading_to_ned(v: tuple[float, float, float], yaw_rad: float) -> tuple[float
 def landing_target_to_heading(
     frame: int, xyz: tuple[float, float, float], pose: VehiclePose | None
 ) -> tuple[float, float, float] | None:
-    """Pad relative to the vehicle in the heading frame, or None if it cannot be known."""
-    if pose is None or not all(math.isfinite(c) for c in xyz):
+    """Pad relative to the vehicle in the heading frame, or None if it cannot be known (also
+    for a non-finite or absurd position: beyond ``MAX_TARGET_M``)."""
+    if pose is None or not sane(xyz, MAX_TARGET_M):
         return None
     if frame == MAV_FRAME_BODY_FRD:
         return body_frd_to_heading(xyz, pose.roll_rad, pose.pitch_rad)
@@ -286,6 +296,7 @@ class MavlinkTargetSource:
         self.endpoint = UdpMavlink(mavlink2.MAVLink(None, 255, 191), url, self._on_message)
         self.foreign = 0
         self.rejected_frame = 0
+        self.bad_values = 0  # non-finite or absurd positions, speeds (see MAX_*)
         self._target: TargetState | None = None
         self._local: LocalPosition | None = None
 
@@ -308,6 +319,10 @@ class MavlinkTargetSource:
             return
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
+            if not (sane((msg.x, msg.y, msg.z), MAX_TARGET_M) and
+                    sane((msg.vx, msg.vy, msg.vz), MAX_MOCAP_SPEED_MPS)):
+                self.bad_values += 1
+                return
             self._local = LocalPosition(
                 self.clock.now(), (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
             )
@@ -320,6 +335,9 @@ class MavlinkTargetSource:
         valid = bool(getattr(msg, "position_valid", 0))
         if (frame_ok is not None and msg.frame != frame_ok) or not valid:
             self.rejected_frame += 1
+            return
+        if not sane((msg.x, msg.y, msg.z), MAX_TARGET_M):
+            self.bad_values += 1
             return
         rel = landing_target_to_heading(msg.frame, (msg.x, msg.y, msg.z), self.pose_fn())
         if rel is None:

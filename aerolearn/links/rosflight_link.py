@@ -62,12 +62,14 @@ from aerolearn.links.mavlink_target import (
     heading_to_ned,
     ned_to_heading,
     parse_udp_url,
+    sane,
 )
 from aerolearn.links.rosflight.board import offboard_control
 from aerolearn.links.rosflight.link_config import RosflightLinkConfig
 from aerolearn.links.rosflight.mocap_view import MocapView, euler_from_quat
 
 FIRMWARE_COMPONENT_ID = 250
+MAX_RATE_RAD_S, MAX_ACCEL_MPS2, MAX_RANGE_M = 50.0, 1000.0, 100.0  # beyond: not a reading
 log = logging.getLogger("aerolearn.rosflight")
 
 
@@ -116,6 +118,7 @@ class RosflightLink:
         self.commands_sent = 0
         self.stale_setpoints = 0
         self.foreign = 0
+        self.bad_values = 0  # board readings refused: non-finite, absurd, not a unit quaternion
         self.skipped_stale = 0
 
     # -- connection ---------------------------------------------------------------------
@@ -209,6 +212,9 @@ class RosflightLink:
             self.foreign += 1
             return
         now = self.clock.now()
+        if not _plausible(kind, msg):
+            self.bad_values += 1
+            return
         self.client.on_message(msg)
         if kind == "ATTITUDE_QUATERNION":
             self._att, self._t_att = euler_from_quat(msg.q1, msg.q2, msg.q3, msg.q4), now
@@ -421,3 +427,16 @@ class RosflightLink:
                     await asyncio.sleep(0.02)
         except TimeoutError:
             raise LinkError(self.name, f"{what} within {timeout_s} s") from None
+
+
+def _plausible(kind: str, msg: Any) -> bool:
+    """A board reading the link may use: finite, in physical range, a unit quaternion."""
+    if kind == "ATTITUDE_QUATERNION":
+        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+        return sane(q, 1.01) and abs(math.fsum(c * c for c in q) - 1.0) < 0.05 and \
+            sane((msg.rollspeed, msg.pitchspeed, msg.yawspeed), MAX_RATE_RAD_S)
+    if kind == "SMALL_RANGE":
+        return sane((msg.range, msg.min_range, msg.max_range), MAX_RANGE_M)
+    if kind == "SMALL_IMU":
+        return sane((msg.xacc, msg.yacc, msg.zacc), MAX_ACCEL_MPS2)
+    return True
