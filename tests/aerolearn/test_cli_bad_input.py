@@ -19,6 +19,8 @@ import pytest
 
 from aerolearn.cli import _parser, main
 
+pytestmark = pytest.mark.faults  # the fault-injection suite (tests/faults/README.md)
+
 ROOT = Path(__file__).resolve().parents[2]
 Setup = Callable[[Path], None]
 

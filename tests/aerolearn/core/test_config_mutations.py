@@ -23,6 +23,8 @@ from aerolearn.core.config import load_backend
 from aerolearn.core.errors import ConfigError
 from aerolearn.daemon.settings import LINKS, AppConfig, settings_from_mapping
 
+pytestmark = pytest.mark.faults  # the fault-injection suite (tests/faults/README.md)
+
 ROOT = Path(__file__).resolve().parents[3]
 SHIPPED = sorted(p.name for p in (ROOT / "configs").glob("*.toml") if p.name != "vehicle.toml")
 SEEDS = {"run.seed", "policy.seed", "trainer.seed", "session.starts_seed"}

@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.faults  # the fault-injection suite (tests/faults/README.md)
+
 CONFIG = """
 [link]
 type = "sim"

@@ -22,6 +22,8 @@ import pytest
 from aerolearn.data.dataset import episode_files, read_episode, read_episodes_jsonl
 from aerolearn.data.recorder import Recorder
 
+pytestmark = pytest.mark.faults  # the fault-injection suite (tests/faults/README.md)
+
 CONFIG = """
 [run]
 inference_deadline_s = 0.5

@@ -98,6 +98,7 @@ def _lines(proc: subprocess.Popen[str]) -> queue.Queue[str | None]:
     return q
 
 
+@pytest.mark.faults
 def test_kill_9_mid_episode_loses_at_most_a_second_and_nothing_earlier(tmp_path: Path) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], env=env, text=True,
@@ -183,6 +184,7 @@ def record_episode(rec: Recorder, kind: EpisodeKind, n: int, t0: float) -> int:
     return ep
 
 
+@pytest.mark.faults
 def test_disk_full_keeps_recording_in_memory_and_reports(tmp_path: Path) -> None:
     io = FlakyIO()
     rec = Recorder.open(tmp_path, 4, FAST, io=io)
@@ -216,6 +218,7 @@ def test_disk_full_keeps_recording_in_memory_and_reports(tmp_path: Path) -> None
         assert not again.recovery.journals_recovered
 
 
+@pytest.mark.faults
 def test_recovery_repairs_meta_and_sets_aside_junk(tmp_path: Path) -> None:
     with Recorder.open(tmp_path, 4, FAST) as rec:
         for k in range(3):
@@ -291,6 +294,7 @@ def test_outcome_round_trip_and_no_file_for_an_episode_without_ticks(tmp_path: P
         assert len(rec.buffer) == 3 and rec.begin_episode(EpisodeKind.DEMONSTRATION) == 2
 
 
+@pytest.mark.faults
 def test_unreadable_episode_file_is_reported_and_left_alone(tmp_path: Path) -> None:
     with Recorder.open(tmp_path, 4, FAST) as rec:
         for k in range(2):
@@ -313,6 +317,7 @@ def _flip_bit(path: Path, bit: int) -> None:
     path.write_bytes(bytes(data))
 
 
+@pytest.mark.faults
 def test_a_flipped_bit_in_a_finished_episode_is_refused_naming_the_file(
         tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     with Recorder.open(tmp_path, 4, FAST) as rec:
@@ -340,6 +345,7 @@ def test_a_flipped_bit_in_a_finished_episode_is_refused_naming_the_file(
     assert "WARNING: 1 unreadable episode files" in str(info)
 
 
+@pytest.mark.faults
 def test_every_single_bit_flip_of_an_episode_file_is_refused(tmp_path: Path) -> None:
     with Recorder.open(tmp_path, 4, FAST) as rec:
         record_episode(rec, EpisodeKind.DEMONSTRATION, 200, 0.0)
@@ -361,6 +367,7 @@ def test_every_single_bit_flip_of_an_episode_file_is_refused(tmp_path: Path) -> 
     assert len(read_episode(path, sha)) == 200
 
 
+@pytest.mark.faults
 def test_a_discarded_journal_is_a_warning_and_counted(
         tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     with Recorder.open(tmp_path, 4, FAST) as rec:
@@ -382,6 +389,7 @@ def test_a_discarded_journal_is_a_warning_and_counted(
     assert "WARNING: 1 journals discarded" in str(info)
 
 
+@pytest.mark.faults
 def test_data_still_in_memory_at_close_is_reported_as_lost(tmp_path: Path) -> None:
     io = FlakyIO()
     rec = Recorder.open(tmp_path, 4, dataclasses.replace(FAST, close_timeout_s=0.3), io=io)
