@@ -7,7 +7,8 @@ all need them, and ``aerolearn`` must not import ``sitl``:
   MAVLink through a pymavlink codec (``MAVLink`` object of any generated dialect). Each
   datagram is parsed on its own (the parser is reset first), so a torn or corrupt packet
   never spoils the next one; malformed datagrams and unknown message ids are counted.
-  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (DESIGN.md §7).
+  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (DESIGN.md §7);
+  what the kernel dropped before the endpoint read it (a flood) is :meth:`kernel_drops`.
 * pure frame conversions from a LANDING_TARGET to the policy's heading frame:
   ``MAV_FRAME_BODY_FRD`` (a camera on the vehicle: de-rotated by roll and pitch) and
   ``MAV_FRAME_LOCAL_NED`` (an absolute pad position, as a mocap system or the towing
@@ -24,6 +25,7 @@ import asyncio
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 from aerolearn.core.clock import Clock
@@ -164,6 +166,26 @@ class UdpMavlink(asyncio.DatagramProtocol):
 
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
         self.counters.send_errors += 1
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped before this endpoint read them (a full receive
+        buffer: a flood), or None where that is not known (not open, not Linux)."""
+        return None if self._transport is None else kernel_drops(self.bound_port)
+
+
+def kernel_drops(port: int, table: Path = Path("/proc/net/udp")) -> int | None:
+    """The kernel's drop count of the IPv4 UDP socket(s) bound to ``port`` (Linux's
+    ``/proc/net/udp``, last column); None where the table does not exist."""
+    try:
+        rows = table.read_text().splitlines()[1:]
+    except OSError:
+        return None
+    total = 0
+    for row in rows:
+        cols = row.split()
+        if len(cols) >= 13 and int(cols[1].rsplit(":", 1)[1], 16) == port:
+            total += int(cols[-1])
+    return total
 
 
 def parse_datagram(mav: Any, data: bytes, counters: WireCounters) -> list[Any]:

@@ -189,13 +189,15 @@ class MavlinkVehicle:
             self._report_drops()
 
     def drop_summary(self) -> str:
-        """One line of what was ignored or refused, vehicle and wire level ("" if nothing)."""
+        """One line of what was ignored or refused, vehicle and wire level, and what the
+        kernel dropped unread (a flood) ("" if nothing)."""
         c = self.counters
         parts = {"foreign": c.foreign, "unsupported_sp": c.unsupported_setpoints,
                  "bad_sp": c.bad_setpoints, "unsupported_cmd": c.unsupported_commands,
                  "denied_cmd": c.denied_commands, "denied_param": c.denied_params}
         for key in ("malformed", "unknown", "send_errors"):
             parts[key] = sum(getattr(ep.counters, key) for ep in self.endpoints)
+        parts["kernel_drops"] = sum(ep.kernel_drops() or 0 for ep in self.endpoints)
         return " ".join(f"{k}={v}" for k, v in parts.items() if v)
 
     def _report_drops(self) -> None:

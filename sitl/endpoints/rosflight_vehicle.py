@@ -306,7 +306,7 @@ class RosflightVehicle:
         c, w = self.counters, self.board.counters
         parts = {"foreign": c.foreign, "rejected_mode": c.rejected_mode,
                  "bad_values": c.bad_values, "denied": c.denied, "malformed": w.malformed,
-                 "unknown": w.unknown}
+                 "unknown": w.unknown, "kernel_drops": self.board.kernel_drops() or 0}
         return " ".join(f"{k}={v}" for k, v in parts.items() if v)
 
     def _event(self, kind: str, detail: str = "") -> None:

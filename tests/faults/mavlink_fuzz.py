@@ -16,8 +16,8 @@ MAVLink 1 and 2 frames are mixed (``v1_share``). Targets differ only in their te
 (``tests/faults/test_mavlink_fuzz_*.py``, ``tools/fuzz_mavlink.py``). :func:`send_paced`
 sends one datagram at a time from an asyncio socket and waits until the receiver has
 seen it, so each datagram's effect on the receiver's counters is its own; :func:`flood`
-sends bursts, and :func:`kernel_drops` reads what the kernel dropped for a socket
-(``/proc/net/udp``), so a flood is accounted for too.
+sends bursts, and :func:`kernel_drops` (aerolearn's) reads what the kernel dropped for a
+socket (``/proc/net/udp``), so a flood is accounted for too.
 """
 
 from __future__ import annotations
@@ -29,8 +29,12 @@ import struct
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
+
+from aerolearn.links.mavlink_target import kernel_drops
+
+__all__ = ["Case", "Fuzzer", "Template", "Tally", "flood", "kernel_drops", "raw_socket",
+           "send_paced"]
 
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38, -3.4e38)
 WIRE_KINDS = ("random", "truncated", "bad_crc", "bad_length", "bit_flip", "unknown_id")
@@ -281,17 +285,3 @@ async def flood(send: Callable[[bytes], None], data: Sequence[bytes], *,
         if (i + 1) % burst == 0:
             await asyncio.sleep(0)
     return len(data)
-
-
-def kernel_drops(port: int) -> int | None:
-    """Datagrams the kernel dropped for the loopback UDP socket bound to ``port``
-    (``/proc/net/udp``'s drops column; None where that file does not exist)."""
-    path = Path("/proc/net/udp")
-    if not path.exists():
-        return None
-    total = 0
-    for row in path.read_text().splitlines()[1:]:
-        cols = row.split()
-        if len(cols) >= 13 and int(cols[1].rsplit(":", 1)[1], 16) == port:
-            total += int(cols[-1])
-    return total

@@ -30,6 +30,7 @@ async def test_px4_endpoint_survives_and_counts_every_hostile_datagram(
     assert r.flooded == 3000
     if r.kernel_dropped is not None:  # every flooded datagram was read or dropped by the kernel
         assert r.flood_received + r.kernel_dropped == r.flooded, r.lines()
+        assert r.kernel_dropped == 0 or "kernel_drops=" in r.summary, r.summary
     assert r.alive and r.answered and r.heartbeats_after >= 2, r.lines()
     for key in ("malformed=", "unknown=", "foreign=", "bad_sp=", "unsupported_sp=",
                 "unsupported_cmd=", "denied_cmd=", "denied_param="):

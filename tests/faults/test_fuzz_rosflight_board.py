@@ -29,6 +29,7 @@ async def test_rosflight_board_survives_and_counts_every_hostile_datagram(
     assert not r.violations, r.violations[:5]
     if r.kernel_dropped is not None:
         assert r.flood_received + r.kernel_dropped == r.flooded, r.lines()
+        assert r.kernel_dropped == 0 or "kernel_drops=" in r.summary, r.summary
     assert r.alive and r.answered and r.heartbeats_after >= 2, r.lines()
     for key in ("malformed=", "foreign=", "rejected_mode=", "bad_values=", "denied="):
         assert key in r.summary, r.summary
