@@ -151,6 +151,15 @@ async def _until(cond: Any, timeout_s: float, what: str) -> None:
     del what
 
 
+async def _heartbeats_over(vehicle: Any, received: Any, vehicle_s: float = 2.5) -> int:
+    """HEARTBEATs received over the next ``vehicle_s`` of *vehicle* time (1 Hz: two at
+    least), however slowly a loaded machine runs it (the wait is bounded at 60 s wall)."""
+    n0, t0 = sum(x.get_type() == "HEARTBEAT" for x in received()), vehicle.t_s
+    await _until(lambda: vehicle.t_s >= t0 + vehicle_s, 60, "vehicle time")
+    await asyncio.sleep(0.05)  # the last one on its way through loopback
+    return sum(x.get_type() == "HEARTBEAT" for x in received()) - n0
+
+
 def px4_check(vehicle: Any, violations: list[str]) -> Any:
     """After each datagram: the setpoint the vehicle would fly and the flight are sane."""
     from sitl.endpoints.px4_inputs import MAX_POSITION_M, MAX_SPEED_MPS
@@ -195,8 +204,11 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
             await _until(lambda: ep._transport is not None, 5, "vehicle open")
             addr = ("127.0.0.1", ep.bound_port)
 
+            n_sent = [0]
+
             def send(data: bytes) -> None:
                 client_sock.sendto(data, addr)
+                n_sent[0] += 1
 
             def received() -> list[Any]:
                 for raw in client_sock.received:
@@ -210,14 +222,21 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
 
             await _until(lambda: any(x.get_type() == "HEARTBEAT" for x in received()), 10,
                          "heartbeat")
-            send(keepalive())
-            await asyncio.sleep(0.05)
-            send(fz.pack(m.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)))
-            await _until(lambda: vehicle.logic.mode.value == "OFFBOARD", 5, "offboard")
+            offboard = fz.pack(m.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0,
+                                                              0))
+
+            def in_offboard() -> bool:  # PX4 wants the setpoint stream first; ask until it is
+                send(keepalive())
+                send(offboard)
+                return bool(vehicle.logic.mode.value == "OFFBOARD")
+
+            await _until(in_offboard, 30, "offboard")
+            # every datagram so far read: from here each one's effect is its own
+            await _until(lambda: ep.counters.datagrams >= n_sent[0], 30, "drained")
             report.tally = await send_paced(
                 fz.cases(n), send, lambda: ep.counters.datagrams,
                 lambda: _px4_drops(vehicle), check=px4_check(vehicle, report.violations),
-                keepalive=keepalive, keepalive_s=0.05)
+                keepalive=keepalive, keepalive_s=0.1, clock=lambda: vehicle.t_s)
             if flood_n:
                 k0, seen0 = kernel_drops(ep.bound_port), ep.counters.datagrams
                 report.flooded = await flood(send, [c.data for c in fz.cases(flood_n)])
@@ -226,9 +245,7 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
                 k1 = kernel_drops(ep.bound_port)
                 report.kernel_dropped = None if k0 is None or k1 is None else k1 - k0
             report.answered = await _px4_answers(vehicle, send, fz, m, received)
-            n_hb = sum(x.get_type() == "HEARTBEAT" for x in received())
-            await asyncio.sleep(0.6)  # 2.4 s of vehicle time: two heartbeats at least
-            report.heartbeats_after = sum(x.get_type() == "HEARTBEAT" for x in received()) - n_hb
+            report.heartbeats_after = await _heartbeats_over(vehicle, received)
             report.alive = not task.done()
             report.summary = vehicle.drop_summary()
     finally:
@@ -249,7 +266,7 @@ async def _px4_answers(vehicle: Any, send: Any, fz: Fuzzer, m: Any, received: An
     send(fz.pack(m.MAVLink_command_long_message(1, 1, 511, 0, 0, 1e6, 0, 0, 0, 0, 0)))
     try:
         await _until(lambda: any(x.get_type() == "COMMAND_ACK" and x.command == 511 and
-                                 x.result == 0 for x in received()[n0:]), 5, "ack")
+                                 x.result == 0 for x in received()[n0:]), 30, "ack")
     except TimeoutError:
         return False
     return True
@@ -374,7 +391,7 @@ async def fuzz_board(n: int, seed: int, *, dialect: str = "2", flood_n: int = 0)
             report.tally = await send_paced(
                 fz.cases(n), send, lambda: ep.counters.datagrams, lambda: _board_drops(board),
                 check=board_check(board, report.violations), keepalive=keepalive,
-                keepalive_s=0.015)
+                keepalive_s=0.04, clock=lambda: board.t_s)
             if flood_n:
                 k0, seen0 = kernel_drops(board_port), ep.counters.datagrams
                 report.flooded = await flood(send, [c.data for c in fz.cases(flood_n)])
@@ -387,11 +404,9 @@ async def fuzz_board(n: int, seed: int, *, dialect: str = "2", flood_n: int = 0)
             with contextlib.suppress(TimeoutError):
                 await _until(lambda: any(x.get_type() == "PARAM_VALUE" and
                                          x.param_id == "RC_MAX_THR" for x in received()[n0:]),
-                             5, "param value")
+                             30, "param value")
                 report.answered = True
-            n_hb = sum(x.get_type() == "HEARTBEAT" for x in received())
-            await asyncio.sleep(0.6)
-            report.heartbeats_after = sum(x.get_type() == "HEARTBEAT" for x in received()) - n_hb
+            report.heartbeats_after = await _heartbeats_over(board, received)
             report.alive = not task.done()
             report.summary = board.drop_summary()
     finally:

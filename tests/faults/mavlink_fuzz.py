@@ -241,13 +241,15 @@ async def send_paced(
     cases: Sequence[Case], send: Callable[[bytes], None], seen: Callable[[], int],
     drops: Callable[[], int], *, check: Callable[[Case], None] | None = None,
     keepalive: Callable[[], bytes] | None = None, keepalive_s: float = 0.05,
-    timeout_s: float = 2.0,
+    clock: Callable[[], float] | None = None, timeout_s: float = 10.0,
 ) -> Tally:
     """Send each case, wait until ``seen()`` (the receiver's datagram count) moves, and
     attribute the change of ``drops()`` to it; ``check(case)`` runs after each. Every
-    ``keepalive_s`` of wall time a ``keepalive()`` datagram goes first (not tallied)."""
+    ``keepalive_s`` of ``clock()`` (the receiver's vehicle time; default the wall clock) a
+    ``keepalive()`` datagram goes first (not tallied)."""
     tally = Tally()
     loop = asyncio.get_running_loop()
+    now = clock or loop.time
     t_keep = -math.inf
 
     async def one(data: bytes) -> None:
@@ -260,8 +262,8 @@ async def send_paced(
             await asyncio.sleep(0)
 
     for case in cases:
-        if keepalive is not None and loop.time() - t_keep >= keepalive_s:
-            t_keep = loop.time()
+        if keepalive is not None and now() - t_keep >= keepalive_s:
+            t_keep = now()
             await one(keepalive())
         before = drops()
         await one(case.data)

@@ -83,7 +83,7 @@ def _link_drops(link: RosflightLink) -> int:
 
 
 async def test_rosflight_link_receive_path_under_hostile_board_and_mocap(
-        free_port: Any, loop_errors: list[Any]) -> None:
+        free_port: Any, wait: Any, loop_errors: list[Any]) -> None:
     d = load_dialect("2")
     bind, mocap = free_port(), free_port()
     board = await raw_socket()  # the "board": fuzzes the link and collects its commands
@@ -106,14 +106,19 @@ async def test_rosflight_link_receive_path_under_hostile_board_and_mocap(
         cases = fz.cases(1500)
         keep = Fuzzer(m, mocap_templates(m), seed=8, sysid=42, compid=1, weights={"benign": 1})
 
+        n_mocap = [20]
+
         def send(data: bytes) -> None:  # a good attitude goes first: the control step runs
             board.sendto(data, ("127.0.0.1", bind))
             mocap_sock.sendto(keep.pack(mocap_templates(m)[0].make(keep.rng)),
                               ("127.0.0.1", mocap))  # fresh mocap: the control step runs
+            n_mocap[0] += 1
 
         t = await send_paced(cases, send, lambda: link.endpoint.counters.datagrams,
                              lambda: _link_drops(link), check=check, keepalive_s=0.0,
                              keepalive=lambda: fz.pack(templates[0].make(keep.rng)))
+        await wait(lambda: link.mocap.endpoint.counters.datagrams >= n_mocap[0], 30,
+                   "every mocap datagram read: from here each one's effect is its own")
         mt = await send_paced(Fuzzer(m, mocap_templates(m), seed=9, sysid=42,
                                      compid=1).cases(1000),
                               lambda b: mocap_sock.sendto(b, ("127.0.0.1", mocap)),
