@@ -197,6 +197,8 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
     vehicle = MavlinkVehicle(cfg, Simulator(SimConfig()), seed=seed, start=START,
                              pad=PadConfig(motion="static"))
     fz = Fuzzer(m, px4_templates(m), seed=seed)
+    cases, flood_cases = fz.cases(n), fz.cases(flood_n)  # fixed by the seed alone
+    fz = Fuzzer(m, [], seed=0)  # packs the run's own control messages
     report = FuzzReport(Tally())
     try:
         async with _task(vehicle.run()) as task:
@@ -234,12 +236,12 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
             # every datagram so far read: from here each one's effect is its own
             await _until(lambda: ep.counters.datagrams >= n_sent[0], 30, "drained")
             report.tally = await send_paced(
-                fz.cases(n), send, lambda: ep.counters.datagrams,
-                lambda: _px4_drops(vehicle), check=px4_check(vehicle, report.violations),
+                cases, send, lambda: ep.counters.datagrams, lambda: _px4_drops(vehicle),
+                check=px4_check(vehicle, report.violations),
                 keepalive=keepalive, keepalive_s=0.1, clock=lambda: vehicle.t_s)
             if flood_n:
                 k0, seen0 = kernel_drops(ep.bound_port), ep.counters.datagrams
-                report.flooded = await flood(send, [c.data for c in fz.cases(flood_n)])
+                report.flooded = await flood(send, [c.data for c in flood_cases])
                 await asyncio.sleep(0.3)
                 report.flood_received = ep.counters.datagrams - seen0
                 k1 = kernel_drops(ep.bound_port)
@@ -366,6 +368,8 @@ async def fuzz_board(n: int, seed: int, *, dialect: str = "2", flood_n: int = 0)
                              pad=PadConfig(motion="static"))
     hover_f = board.sim.hover_throttle / board.params["RC_MAX_THR"]
     fz = Fuzzer(d, board_templates(d, dialect, hover_f), seed=seed, sysid=1, compid=191)
+    cases, flood_cases = fz.cases(n), fz.cases(flood_n)  # fixed by the seed alone
+    fz = Fuzzer(d, [], seed=0, sysid=1, compid=191)  # packs the run's own control messages
     parser = d.MAVLink(None, 1, 191)
     parser.robust_parsing = True
     msgs: list[Any] = []
@@ -389,12 +393,12 @@ async def fuzz_board(n: int, seed: int, *, dialect: str = "2", flood_n: int = 0)
                          "heartbeat")
             ep = board.board
             report.tally = await send_paced(
-                fz.cases(n), send, lambda: ep.counters.datagrams, lambda: _board_drops(board),
+                cases, send, lambda: ep.counters.datagrams, lambda: _board_drops(board),
                 check=board_check(board, report.violations), keepalive=keepalive,
                 keepalive_s=0.04, clock=lambda: board.t_s)
             if flood_n:
                 k0, seen0 = kernel_drops(board_port), ep.counters.datagrams
-                report.flooded = await flood(send, [c.data for c in fz.cases(flood_n)])
+                report.flooded = await flood(send, [c.data for c in flood_cases])
                 await asyncio.sleep(0.3)
                 report.flood_received = ep.counters.datagrams - seen0
                 k1 = kernel_drops(board_port)
