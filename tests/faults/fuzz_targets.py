@@ -160,6 +160,27 @@ async def _heartbeats_over(vehicle: Any, received: Any, vehicle_s: float = 2.5) 
     return sum(x.get_type() == "HEARTBEAT" for x in received()) - n0
 
 
+async def _flood(report: FuzzReport, ep: Any, send: Any, cases: list[Case]) -> None:
+    """Flood ``cases`` at ``ep``; then wait (bounded) until each one was read or dropped by
+    the kernel, and record both counts."""
+    port = ep.bound_port
+    k0, seen0 = kernel_drops(port), ep.counters.datagrams
+    report.flooded = await flood(send, [c.data for c in cases])
+
+    def settled() -> bool:
+        k1 = kernel_drops(port)
+        report.flood_received = ep.counters.datagrams - seen0
+        report.kernel_dropped = None if k0 is None or k1 is None else k1 - k0
+        return report.flood_received + (report.kernel_dropped or 0) >= report.flooded \
+            or report.kernel_dropped is None
+
+    with contextlib.suppress(TimeoutError):  # the test then reports the shortfall
+        await _until(settled, 30, "flood read or dropped")
+    if report.kernel_dropped is None:  # no kernel counts here: give the receiver a moment
+        await asyncio.sleep(0.3)
+        settled()
+
+
 def px4_check(vehicle: Any, violations: list[str]) -> Any:
     """After each datagram: the setpoint the vehicle would fly and the flight are sane."""
     from sitl.endpoints.px4_inputs import MAX_POSITION_M, MAX_SPEED_MPS
@@ -240,12 +261,7 @@ async def fuzz_px4(n: int, seed: int, *, flood_n: int = 0) -> FuzzReport:
                 check=px4_check(vehicle, report.violations),
                 keepalive=keepalive, keepalive_s=0.1, clock=lambda: vehicle.t_s)
             if flood_n:
-                k0, seen0 = kernel_drops(ep.bound_port), ep.counters.datagrams
-                report.flooded = await flood(send, [c.data for c in flood_cases])
-                await asyncio.sleep(0.3)
-                report.flood_received = ep.counters.datagrams - seen0
-                k1 = kernel_drops(ep.bound_port)
-                report.kernel_dropped = None if k0 is None or k1 is None else k1 - k0
+                await _flood(report, ep, send, flood_cases)
             report.answered = await _px4_answers(vehicle, send, fz, m, received)
             report.heartbeats_after = await _heartbeats_over(vehicle, received)
             report.alive = not task.done()
@@ -397,12 +413,7 @@ async def fuzz_board(n: int, seed: int, *, dialect: str = "2", flood_n: int = 0)
                 check=board_check(board, report.violations), keepalive=keepalive,
                 keepalive_s=0.04, clock=lambda: board.t_s)
             if flood_n:
-                k0, seen0 = kernel_drops(board_port), ep.counters.datagrams
-                report.flooded = await flood(send, [c.data for c in flood_cases])
-                await asyncio.sleep(0.3)
-                report.flood_received = ep.counters.datagrams - seen0
-                k1 = kernel_drops(board_port)
-                report.kernel_dropped = None if k0 is None or k1 is None else k1 - k0
+                await _flood(report, ep, send, flood_cases)
             n0 = len(received())
             send(fz.pack(d.MAVLink_param_request_read_message(1, 250, b"RC_MAX_THR", -1)))
             with contextlib.suppress(TimeoutError):
