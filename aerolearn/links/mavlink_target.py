@@ -7,7 +7,8 @@ all need them, and ``aerolearn`` must not import ``sitl``:
   MAVLink through a pymavlink codec (``MAVLink`` object of any generated dialect). Each
   datagram is parsed on its own (the parser is reset first), so a torn or corrupt packet
   never spoils the next one; malformed datagrams and unknown message ids are counted.
-  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (docs/design.md §7).
+  Endpoints refuse non-loopback addresses unless ``allow_remote`` is set (docs/design.md §7);
+  what the kernel dropped before the endpoint read it (a flood) is :meth:`kernel_drops`.
 * pure frame conversions from a LANDING_TARGET to the policy's heading frame:
   ``MAV_FRAME_BODY_FRD`` (a camera on the vehicle: de-rotated by roll and pitch) and
   ``MAV_FRAME_LOCAL_NED`` (an absolute pad position, as a mocap system or the towing
@@ -29,6 +30,7 @@ import asyncio
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 from aerolearn.core.clock import Clock
@@ -40,6 +42,15 @@ MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 MAX_TARGET_RANGE_M = 100.0  # farther than any pad a landing session can see
+#: range checks on what arrives: a pad or a mocap position farther than this from the
+#: vehicle / origin, or a mocap speed above this, is a unit error or an attack, not data
+MAX_TARGET_M = 1000.0
+MAX_MOCAP_SPEED_MPS = 100.0
+
+
+def sane(values: tuple[float, ...] | list[float], limit: float) -> bool:
+    """All finite and within ±``limit``."""
+    return all(math.isfinite(v) and abs(v) <= limit for v in values)
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +173,26 @@ class UdpMavlink(asyncio.DatagramProtocol):
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
         self.counters.send_errors += 1
 
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped before this endpoint read them (a full receive
+        buffer: a flood), or None where that is not known (not open, not Linux)."""
+        return None if self._transport is None else kernel_drops(self.bound_port)
+
+
+def kernel_drops(port: int, table: Path = Path("/proc/net/udp")) -> int | None:
+    """The kernel's drop count of the IPv4 UDP socket(s) bound to ``port`` (Linux's
+    ``/proc/net/udp``, last column); None where the table does not exist."""
+    try:
+        rows = table.read_text().splitlines()[1:]
+    except OSError:
+        return None
+    total = 0
+    for row in rows:
+        cols = row.split()
+        if len(cols) >= 13 and int(cols[1].rsplit(":", 1)[1], 16) == port:
+            total += int(cols[-1])
+    return total
+
 
 def parse_datagram(mav: Any, data: bytes, counters: WireCounters) -> list[Any]:
     """Decode one datagram with a freshly reset parser; count what is not a good message."""
@@ -236,8 +267,9 @@ def landing_target_to_heading(
     max_range_m: float = MAX_TARGET_RANGE_M,
 ) -> tuple[float, float, float] | None:
     """Pad relative to the vehicle in the heading frame, or None if it cannot be known
-    (no pose, non-finite, an unknown frame, or farther than ``max_range_m``)."""
-    if pose is None or not all(math.isfinite(c) for c in xyz):
+    (no pose, non-finite or absurd (beyond ``MAX_TARGET_M``), an unknown frame, or farther
+    than ``max_range_m``)."""
+    if pose is None or not sane(xyz, MAX_TARGET_M):
         return None
     if frame == MAV_FRAME_BODY_FRD:
         rel = body_frd_to_heading(xyz, pose.roll_rad, pose.pitch_rad)
@@ -311,6 +343,7 @@ class MavlinkTargetSource:
         self.foreign = 0
         self.rejected_frame = 0
         self.rejected_range = 0  # finite but absurd: farther than max_range_m
+        self.bad_values = 0  # non-finite or absurd positions, speeds (see MAX_*)
         self._target: TargetState | None = None
         self._local: LocalPosition | None = None
 
@@ -333,6 +366,10 @@ class MavlinkTargetSource:
             return
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
+            if not (sane((msg.x, msg.y, msg.z), MAX_TARGET_M) and
+                    sane((msg.vx, msg.vy, msg.vz), MAX_MOCAP_SPEED_MPS)):
+                self.bad_values += 1
+                return
             self._local = LocalPosition(
                 self.clock.now(), (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
             )
@@ -345,6 +382,9 @@ class MavlinkTargetSource:
         valid = bool(getattr(msg, "position_valid", 0))
         if (frame_ok is not None and msg.frame != frame_ok) or not valid:
             self.rejected_frame += 1
+            return
+        if not sane((msg.x, msg.y, msg.z), MAX_TARGET_M):
+            self.bad_values += 1
             return
         rel = landing_target_to_heading(msg.frame, (msg.x, msg.y, msg.z), self.pose_fn(),
                                         math.inf)
