@@ -7,18 +7,22 @@ GLOBAL_POSITION_INT, HIGHRES_IMU, DISTANCE_SENSOR (downward range = altitude abo
 surface below), LANDING_TARGET (the pad, from the sim's camera model, in MAV_FRAME_BODY_FRD),
 SYS_STATUS (all sensor bits incl. PREARM_CHECK), EXTENDED_SYS_STATE, HOME_POSITION,
 GPS_RAW_INT; COMMAND_ACK for every COMMAND_LONG/INT (UNSUPPORTED when unknown); a small
-parameter table; SET_POSITION_TARGET_LOCAL_NED velocity (body frame 8/12 or local 1) and
-position (local 1) setpoints.
+parameter table; SET_POSITION_TARGET_LOCAL_NED velocity (body frame 8 or local 1) and
+position (local 1) setpoints; frame 12 is rejected, as PX4 does.
 
 Timing is *vehicle time*: simulated time, which runs at ``speed_factor`` × the wall clock,
 like PX4 SITL with ``PX4_SIM_SPEED_FACTOR``. Every rate and timeout below (telemetry
 rates, COM_OF_LOSS_T, auto-disarm) is in vehicle time.
 
-Offboard failsafe (PX4's): a setpoint older than ``setpoint_stale_s`` (0.5 s, the 2 Hz
-rule) is no longer flown — the vehicle brakes to zero velocity; once the newest setpoint
-is older than COM_OF_LOSS_T the vehicle leaves OFFBOARD for HOLD (position hold), or LAND
-when COM_OBL_RC_ACT = 4; from that failsafe HOLD it lands after SIM_OBL_LAND_T (a SITL
-parameter standing in for PX4's later data-link-loss action; 0 = hold forever).
+Offboard failsafe (PX4's, measured on PX4 SIH): the last setpoint is flown until it is
+older than COM_OF_LOSS_T; then the vehicle leaves OFFBOARD for COM_OBL_RC_ACT's mode
+(3 RTL, 4 LAND, 5 HOLD; 0-2 need manual control, so PX4 falls back to NAV_RCL_ACT: by
+default 2 = RTL: climb to RTL_RETURN_ALT, fly home, land). From a failsafe HOLD it lands
+after SIM_OBL_LAND_T (a SITL parameter; 0 = hold forever). After a landing and disarm the
+failsafe ends and the vehicle returns to the mode last asked for, so ARM is refused in
+OFFBOARD without setpoints, as on PX4. Landing is detected like PX4's land detector: on
+the floor with a commanded descent (LAND, RTL, or offboard down >= 1.1 x LNDMC_Z_VEL_MAX)
+for ``land_detect_s``.
 
 Start: ``start_mode = "air"`` puts the vehicle armed and holding at the start pose (a pilot
 already took off: links attach). ``"ground"`` leaves it disarmed on the floor below the
@@ -30,7 +34,7 @@ Ignored and counted (``counters``): malformed datagrams, unknown ids, messages c
 own system *and* component id, from system ids outside ``allowed_sysids``, or addressed to
 another system (a companion computer legitimately shares the vehicle's system id),
 setpoints with an unsupported frame/type_mask or non-finite values. Disarming in the air
-is refused even with the force code (the SITL never drops the vehicle).
+is refused (TEMPORARILY_REJECTED, as PX4) even with the force code.
 """
 
 from __future__ import annotations
@@ -65,8 +69,7 @@ class MavlinkVehicleConfig:
     allowed_sysids: tuple[int, ...] = ()  # empty = any sender (but our own sys+comp id)
     speed_factor: float = 1.0  # vehicle time / wall time
     physics_dt_s: float = 0.01  # simulator step per loop iteration (vehicle time)
-    fast_rate_hz: float = 50.0  # ATTITUDE*, LOCAL_POSITION_NED, HIGHRES_IMU
-    position_rate_hz: float = 10.0  # GLOBAL_POSITION_INT, DISTANCE_SENSOR
+    rate_scale: float = 1.0  # x PX4's onboard-port stream rates (PX4_STREAMS_HZ)
     landing_target_rate_hz: float = 30.0  # 0 = do not send LANDING_TARGET
     logic: LogicConfig = field(default_factory=LogicConfig)
 
@@ -80,8 +83,7 @@ class MavlinkVehicleConfig:
             check_range(f"allowed_sysids[{i}]", s, 1, 255)
         check_range("speed_factor", self.speed_factor, 0.05, 50.0)
         check_range("physics_dt_s", self.physics_dt_s, 0.001, 0.05)
-        check_range("fast_rate_hz", self.fast_rate_hz, 1.0, 250.0)
-        check_range("position_rate_hz", self.position_rate_hz, 1.0, 100.0)
+        check_range("rate_scale", self.rate_scale, 0.05, 1.0)
         check_range("landing_target_rate_hz", self.landing_target_rate_hz, 0.0, 100.0)
 
 
@@ -98,6 +100,14 @@ class VehicleCounters:
     denied_commands: int = 0  # out-of-range command parameters (message interval, ...)
 
 
+#: PX4 SIH's stream rates on the onboard port (measured, tests/conformance), for the
+#: messages this vehicle produces; PX4's others (ODOMETRY, VFR_HUD, ...) are not sent.
+PX4_STREAMS_HZ = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
+    "GPS_RAW_INT": 8.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0, "HIGHRES_IMU": 50.0, "GLOBAL_POSITION_INT": 50.0,
+    "DISTANCE_SENSOR": 10.0,
+}
 MAX_INTERVAL_US = 60e6  # a stream slower than once a minute is a unit error
 COUNTER_REPORT_S = 5.0  # vehicle time between drop-count STATUSTEXTs (sent only on change)
 
@@ -208,24 +218,14 @@ class MavlinkVehicle:
 
     # -- telemetry ----------------------------------------------------------------------
     def _default_streams(self) -> dict[int, float]:
-        c = self.cfg
-        m = self._mav2
-        fast, pos = 1.0 / c.fast_rate_hz, 1.0 / c.position_rate_hz
+        """Intervals (vehicle time) of PX4's onboard-port streams this vehicle produces."""
+        c, m = self.cfg, self._mav2
+        out = {getattr(m, f"MAVLINK_MSG_ID_{name}"): 1.0 / (hz * c.rate_scale)
+               for name, hz in PX4_STREAMS_HZ.items()}
+        out[m.MAVLINK_MSG_ID_HEARTBEAT] = 1.0  # never slower: peers detect link loss by it
         lt = 1.0 / c.landing_target_rate_hz if c.landing_target_rate_hz > 0 else 0.0
-        return {
-            m.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-            m.MAVLINK_MSG_ID_SYS_STATUS: 0.5,
-            m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
-            m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
-            m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
-            m.MAVLINK_MSG_ID_ATTITUDE: fast,
-            m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: fast,
-            m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: fast,
-            m.MAVLINK_MSG_ID_HIGHRES_IMU: fast,
-            m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: pos,
-            m.MAVLINK_MSG_ID_DISTANCE_SENSOR: pos,
-            m.MAVLINK_MSG_ID_LANDING_TARGET: lt,
-        }
+        out[m.MAVLINK_MSG_ID_LANDING_TARGET] = lt
+        return out
 
     def snapshot(self) -> Snapshot:
         if self._snapshot is None:
@@ -301,8 +301,11 @@ class MavlinkVehicle:
             result = self.logic.on_command(cmd, params, self.t_s)
         if result == m.MAV_RESULT_UNSUPPORTED:
             self.counters.unsupported_commands += 1
-        ep.send(m.MAVLink_command_ack_message(
-            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        ack = m.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(),
+                                            msg.get_srcComponent())
+        # PX4 acknowledges an accepted mode change twice (commander, then the new mode)
+        for _ in range(2 if cmd == m.MAV_CMD_DO_SET_MODE and result == 0 else 1):
+            ep.send(ack)
 
     def _set_interval(self, params: tuple[float, ...]) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL; intervals over a minute, and a HEARTBEAT slower than

@@ -20,8 +20,10 @@ EARTH_RADIUS_M = 6_371_000.0
 _SENSORS = (1 | 2 | 4 | 8 | 32  # gyro, accel, mag, baro, GPS
             | 1024 | 2048 | 4096 | 8192 | 16384 | 32768  # rate/att/yaw/z/xy control, motors
             | (1 << 21) | (1 << 28))  # AHRS, PREARM_CHECK
-# PARAM_FLOAT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, MAVLINK2
-_CAPABILITIES = 2 | 8 | 128 | 256 | 8192
+# PARAM_FLOAT, COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_POSITION_TARGET_LOCAL_NED, MAVLINK2:
+# the subset of PX4's capabilities (59647 on PX4 SIH) this vehicle really implements
+_CAPABILITIES = 2 | 8 | 16 | 128 | 8192
+PX4_SW_VERSION = 0x01110000  # 1.17.0 (type 0: development), what PX4 SIH main reports
 
 
 class TelemetryEncoder:
@@ -54,10 +56,10 @@ class TelemetryEncoder:
     # -- status -------------------------------------------------------------------------
     def heartbeat(self, t_s: float, snap: Snapshot, lg: FlightLogic) -> Any:
         m = self.m
-        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if lg.mode in (Mode.OFFBOARD,):
-            base |= m.MAV_MODE_FLAG_GUIDED_ENABLED
-        if lg.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND):
+        # PX4 sets AUTO | GUIDED | STABILIZE in its auto modes and OFFBOARD (measured: 29)
+        base = (m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | m.MAV_MODE_FLAG_GUIDED_ENABLED)
+        if lg.mode is not Mode.POSCTL:
             base |= m.MAV_MODE_FLAG_AUTO_ENABLED
         if lg.armed:
             base |= m.MAV_MODE_FLAG_SAFETY_ARMED
@@ -98,7 +100,8 @@ class TelemetryEncoder:
     def autopilot_version(self, t_s: float, snap: Snapshot, lg: FlightLogic) -> Any:
         zeros8 = [0] * 8
         return self.m.MAVLink_autopilot_version_message(
-            _CAPABILITIES, 0, 0, 0, 0, zeros8, zeros8, zeros8, 0, 0, 0x5A4C, [0] * 18)
+            _CAPABILITIES, PX4_SW_VERSION, 0, 0, 0, zeros8, zeros8, zeros8, 0, 0, 0x5A4C,
+            [0] * 18)
 
     # -- state --------------------------------------------------------------------------
     def attitude(self, t_s: float, snap: Snapshot, lg: FlightLogic) -> Any:

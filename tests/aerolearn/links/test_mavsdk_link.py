@@ -42,6 +42,7 @@ START = StartPose(1.6, -1.4, 1.5, 0.6)
 
 
 def make_vehicle(vehicle_port: int, *, start_mode: str = "air", **logic: Any) -> MavlinkVehicle:
+    logic.setdefault("offboard_loss_action", 5)  # these tests fly the failsafe Hold
     cfg = MavlinkVehicleConfig(mavlink_url=f"udpout:127.0.0.1:{vehicle_port}", gcs_url="",
                                speed_factor=SPEED,
                                logic=LogicConfig(start_mode=start_mode, **logic))  # type: ignore[arg-type]

@@ -15,7 +15,7 @@ from aerolearn.links.mavlink_target import UdpMavlink, body_frd_to_heading, pars
 from sitl.endpoints.cli import main as cli_main
 from sitl.endpoints.cli import parse_start
 from sitl.endpoints.mavlink_vehicle import MavlinkVehicle, MavlinkVehicleConfig
-from sitl.endpoints.px4_emulation import LogicConfig, Mode, px4_custom_mode
+from sitl.endpoints.px4_emulation import PARAMS, LogicConfig, Mode, px4_custom_mode
 from sitl.endpoints.px4_inputs import decode_setpoint
 from sitl.sim import PadConfig, SimConfig, Simulator
 
@@ -158,10 +158,12 @@ async def test_acks_every_command(free_port: Any, run_vehicle: Any, wait: Any) -
         (m.MAV_CMD_REQUEST_MESSAGE, (m.MAVLINK_MSG_ID_AUTOPILOT_VERSION,), m.MAV_RESULT_ACCEPTED),
         (m.MAV_CMD_REQUEST_MESSAGE, (), m.MAV_RESULT_DENIED),  # all NaN
         (m.MAV_CMD_SET_MESSAGE_INTERVAL, (m.MAVLINK_MSG_ID_LANDING_TARGET, -1), 0),
-        (m.MAV_CMD_DO_SET_MODE, (1, 6, 0), m.MAV_RESULT_DENIED),  # offboard, no setpoints
-        (m.MAV_CMD_COMPONENT_ARM_DISARM, (0,), m.MAV_RESULT_DENIED),  # disarm in the air
+        # PX4 (measured, tests/conformance): offboard with no setpoints is accepted and the
+        # mode stays; disarm in the air is temporarily rejected; take-off in the air accepted
+        (m.MAV_CMD_DO_SET_MODE, (1, 6, 0), m.MAV_RESULT_ACCEPTED),
+        (m.MAV_CMD_COMPONENT_ARM_DISARM, (0,), m.MAV_RESULT_TEMPORARILY_REJECTED),
         (m.MAV_CMD_COMPONENT_ARM_DISARM, (math.nan,), m.MAV_RESULT_DENIED),
-        (m.MAV_CMD_NAV_TAKEOFF, (), m.MAV_RESULT_DENIED),  # already flying
+        (m.MAV_CMD_NAV_TAKEOFF, (), m.MAV_RESULT_ACCEPTED),
     ]
     try:
         async with run_vehicle(vehicle):
@@ -179,14 +181,15 @@ async def test_acks_every_command(free_port: Any, run_vehicle: Any, wait: Any) -
     assert client.of("AUTOPILOT_VERSION")[0].capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert n_lt_after == n_lt
     assert vehicle.counters.unsupported_commands == 1
-    assert vehicle.logic.mode is Mode.HOLD and vehicle.logic.armed
+    assert vehicle.logic.mode in (Mode.HOLD, Mode.TAKEOFF) and vehicle.logic.armed
+    assert vehicle.logic.user_mode is Mode.TAKEOFF  # offboard without setpoints never entered
 
 
 async def test_offboard_flies_setpoints_and_failsafe_engages_within_com_of_loss_t(
         free_port: Any, run_vehicle: Any, wait: Any) -> None:
     port = free_port()
     client = await open_client(port)
-    logic = LogicConfig(hold_then_land_s=1.5)
+    logic = LogicConfig(hold_then_land_s=1.5, offboard_loss_action=5)  # COM_OBL_RC_ACT Hold
     vehicle = make_vehicle(port, logic=logic)
     try:
         async with run_vehicle(vehicle):
@@ -268,11 +271,12 @@ async def test_parameter_protocol(free_port: Any, run_vehicle: Any, wait: Any) -
             client.ep.send(m.MAVLink_param_request_list_message(1, 1))
             client.ep.send(m.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 2.5, 9))
             client.ep.send(m.MAVLink_param_set_message(1, 1, b"MPC_LAND_SPEED", -1.0, 9))
-            await wait(lambda: len(client.of("PARAM_VALUE")) >= 10, 10, "param values")
+            await wait(lambda: len(client.of("PARAM_VALUE")) >= len(PARAMS) + 2, 10,
+                       "param values")
     finally:
         client.ep.close()
     values = {p.param_id: p.param_value for p in client.of("PARAM_VALUE")}
-    assert values["MIS_TAKEOFF_ALT"] == pytest.approx(1.5)
+    assert values["MIS_TAKEOFF_ALT"] == pytest.approx(2.5)  # PX4's default
     assert values["COM_OF_LOSS_T"] == pytest.approx(2.5)
-    assert values["MPC_LAND_SPEED"] == pytest.approx(0.5)  # refused: unchanged
+    assert values["MPC_LAND_SPEED"] == pytest.approx(0.7)  # refused: unchanged
     assert vehicle.logic.cfg.of_loss_timeout_s == pytest.approx(2.5)
