@@ -355,6 +355,9 @@ class FlightLogic:
         return ACCEPTED
 
     def _takeoff(self, p7_amsl_m: float) -> int:
+        if math.isinf(p7_amsl_m):  # NaN means "the default altitude"; ±inf is no altitude
+            self.event("denied", f"takeoff altitude {p7_amsl_m!r}")
+            return DENIED
         if not self.armed:
             return ACCEPTED  # PX4 acknowledges a take-off while disarmed, and stays put
         alt = p7_amsl_m - self.cfg.home_alt_m if math.isfinite(p7_amsl_m) else self.takeoff_alt()

@@ -166,6 +166,8 @@ class Fuzzer:
         else:
             setattr(msg, name, value)
             label, used = name, name in tpl.used
+        if math.isnan(value) and msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+            used = False  # MAVLink: a NaN command parameter means "unset / use the default"
         return Case("hostile", self.pack(msg), used, f"{msg.get_type()}.{label}={value!r}")
 
     def _enum(self) -> Case:
