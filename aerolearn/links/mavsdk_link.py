@@ -47,6 +47,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import threading
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -68,6 +69,12 @@ from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 __all__ = ["MavsdkLink", "MavsdkLinkConfig"]
 
 log = logging.getLogger("aerolearn.links.mavsdk")
+
+
+def busy_mavsdk_calls() -> list[str]:
+    """Names of the abandonable MAVSDK calls still running (threads named "mavsdk ...")."""
+    return sorted(t.name for t in threading.enumerate()
+                  if t.name.startswith("mavsdk ") and t.is_alive())
 SHUTDOWN_CALL_S = 2.5  # bound on the land/hold call at exit (the daemon's cleanup allows 3 s)
 
 
@@ -161,10 +168,18 @@ class MavsdkLink(MavsdkCalls):
                             f"{self.cfg.health_timeout_s} s") from None
 
     def _destroy(self) -> None:
+        """Free the native MAVSDK instance — unless an abandoned blocking call is still inside
+        it (a dead link): freeing it under that call crashed the process (a segfault in
+        ``MavlinkDirect.destroy`` while ``Action.land`` blocked), so it is left to the exit."""
         self._p, self._s = {}, {}
         self._system = None
         if self._mavsdk is not None:
-            self._mavsdk.destroy()
+            busy = busy_mavsdk_calls()
+            if busy:
+                log.warning("%s: %d blocked MAVSDK call(s) (%s): not freeing MAVSDK until the "
+                            "process exits", self.name, len(busy), ", ".join(busy))
+            else:
+                self._mavsdk.destroy()
             self._mavsdk = None
 
     async def close(self) -> None:

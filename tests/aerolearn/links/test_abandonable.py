@@ -39,3 +39,34 @@ def test_an_overrun_is_abandoned_and_its_late_result_dropped_after_the_loop_clos
     finally:
         threading.excepthook = old_hook
         release.set()
+
+
+def test_mavsdk_is_not_freed_under_a_blocked_call() -> None:
+    """A dead link's blocked call still inside MAVSDK: close() must not free the native
+    instance under it (that crashed the process); once nothing is blocked, it is freed."""
+    import threading
+
+    from aerolearn.links.mavsdk_link import MavsdkLink, busy_mavsdk_calls
+
+    class Native:
+        destroyed = 0
+
+        def destroy(self) -> None:
+            Native.destroyed += 1
+
+    link = MavsdkLink.__new__(MavsdkLink)  # no connection: only the teardown is exercised
+    link.name = "mavsdk"
+    release = threading.Event()
+    blocked = threading.Thread(target=release.wait, name="mavsdk land", daemon=True)
+    blocked.start()
+    try:
+        assert busy_mavsdk_calls() == ["mavsdk land"]
+        link._mavsdk, link._p, link._s, link._system = Native(), {}, {}, None
+        link._destroy()
+        assert Native.destroyed == 0 and link._mavsdk is None
+    finally:
+        release.set()
+        blocked.join(5)
+    link._mavsdk = Native()
+    link._destroy()
+    assert Native.destroyed == 1
