@@ -48,6 +48,7 @@ import asyncio
 import logging
 import math
 import threading
+import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -69,6 +70,10 @@ from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 __all__ = ["MavsdkLink", "MavsdkLinkConfig"]
 
 log = logging.getLogger("aerolearn.links.mavsdk")
+
+
+CLOSE_WAIT_S = 10.0  # close(): how long abandoned MAVSDK calls may take to return
+_UNFREED: list[Any] = []  # MAVSDK instances a blocked call still uses: never freed, never GC'd
 
 
 def busy_mavsdk_calls() -> list[str]:
@@ -169,21 +174,28 @@ class MavsdkLink(MavsdkCalls):
 
     def _destroy(self) -> None:
         """Free the native MAVSDK instance — unless an abandoned blocking call is still inside
-        it (a dead link): freeing it under that call crashed the process (a segfault in
-        ``MavlinkDirect.destroy`` while ``Action.land`` blocked), so it is left to the exit."""
+        it: freeing it under that call crashed the process (a segfault in
+        ``MavlinkDirect.destroy`` while ``Action.land`` waited on a dead link). Then the
+        instance is kept, unfreed, until the process exits."""
         self._p, self._s = {}, {}
         self._system = None
         if self._mavsdk is not None:
             busy = busy_mavsdk_calls()
             if busy:
-                log.warning("%s: %d blocked MAVSDK call(s) (%s): not freeing MAVSDK until the "
-                            "process exits", self.name, len(busy), ", ".join(busy))
+                log.warning("%s: MAVSDK call(s) still blocked (%s): not freeing MAVSDK",
+                            self.name, ", ".join(busy))
+                _UNFREED.append(self._mavsdk)
             else:
                 self._mavsdk.destroy()
             self._mavsdk = None
 
     async def close(self) -> None:
+        """Stop streaming; give abandoned calls up to ``CLOSE_WAIT_S`` to come back (MAVSDK
+        times its own commands out), then free MAVSDK (see :meth:`_destroy`)."""
         self._streaming = False
+        t_end = time.monotonic() + CLOSE_WAIT_S
+        while busy_mavsdk_calls() and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)
         self._destroy()
 
     # -- long-running -------------------------------------------------------------------

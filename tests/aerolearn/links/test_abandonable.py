@@ -41,32 +41,53 @@ def test_an_overrun_is_abandoned_and_its_late_result_dropped_after_the_loop_clos
         release.set()
 
 
-def test_mavsdk_is_not_freed_under_a_blocked_call() -> None:
-    """A dead link's blocked call still inside MAVSDK: close() must not free the native
-    instance under it (that crashed the process); once nothing is blocked, it is freed."""
-    import threading
 
-    from aerolearn.links.mavsdk_link import MavsdkLink, busy_mavsdk_calls
+class _Native:
+    """Stands in for MAVSDK's native instance: counts destroy() calls."""
 
-    class Native:
-        destroyed = 0
+    def __init__(self) -> None:
+        self.destroyed = 0
 
-        def destroy(self) -> None:
-            Native.destroyed += 1
+    def destroy(self) -> None:
+        self.destroyed += 1
+
+
+def _bare_link(native: _Native) -> object:
+    from aerolearn.links.mavsdk_link import MavsdkLink
 
     link = MavsdkLink.__new__(MavsdkLink)  # no connection: only the teardown is exercised
-    link.name = "mavsdk"
+    link.name, link._streaming = "mavsdk", False
+    link._mavsdk, link._p, link._s, link._system = native, {}, {}, None
+    return link
+
+
+def test_mavsdk_is_not_freed_under_a_blocked_call() -> None:
+    """A dead link's blocked call still inside MAVSDK: the native instance is not freed
+    under it (that crashed the process) but kept, unfreed, for the process's life."""
+    import threading
+
+    from aerolearn.links import mavsdk_link
+
     release = threading.Event()
     blocked = threading.Thread(target=release.wait, name="mavsdk land", daemon=True)
     blocked.start()
+    native = _Native()
     try:
-        assert busy_mavsdk_calls() == ["mavsdk land"]
-        link._mavsdk, link._p, link._s, link._system = Native(), {}, {}, None
-        link._destroy()
-        assert Native.destroyed == 0 and link._mavsdk is None
+        assert mavsdk_link.busy_mavsdk_calls() == ["mavsdk land"]
+        _bare_link(native)._destroy()  # type: ignore[attr-defined]
+        assert native.destroyed == 0 and native in mavsdk_link._UNFREED
     finally:
         release.set()
         blocked.join(5)
-    link._mavsdk = Native()
-    link._destroy()
-    assert Native.destroyed == 1
+        mavsdk_link._UNFREED.remove(native)
+
+
+async def test_close_waits_for_a_call_that_comes_back_then_frees_mavsdk() -> None:
+    import threading
+    import time
+
+    slow = threading.Thread(target=time.sleep, args=(0.3,), name="mavsdk land", daemon=True)
+    slow.start()
+    native = _Native()
+    await _bare_link(native).close()  # type: ignore[attr-defined]
+    assert not slow.is_alive() and native.destroyed == 1
