@@ -70,16 +70,16 @@ async def test_target_source_rejects_and_counts_an_absurd_landing_target(
                 await asyncio.sleep(0.01)
 
     try:
-        sender.send(target(1e30, 0.0, 0.0))
+        sender.send(target(1e30, 0.0, 0.0))  # absurd: refused before any frame conversion
         await arrived(1)
-        assert src.rejected_range == 1 and src.latest_target() is None
+        assert src.bad_values == 1 and src.latest_target() is None
         sender.send(target(2.0, 1.0, 0.0))
         await arrived(2)
         t = src.latest_target()
         assert t is not None and math.hypot(*t.pad_rel_heading_m) < 3.0
-        sender.send(target(1.0, 1e30, 0.0))
+        sender.send(target(1.0, 500.0, 0.0))  # finite, but farther than max_range_m
         await arrived(3)
-        assert src.rejected_range == 2 and src.latest_target() == t  # the good one stays
+        assert src.rejected_range == 1 and src.latest_target() == t  # the good one stays
         assert src.rejected_frame == 0
     finally:
         sender.close()
