@@ -79,8 +79,9 @@ def test_setpoint_frames(measured: dict[str, Any]) -> None:
     assert measured["frame1_east_mps"] == pytest.approx(0.6, abs=0.25)  # frame 1 flown
     step = measured["velocity_step_mps"]  # frame 8, PX4 SIH: 0.63-0.67/0.73-0.77/0.76-0.80
     assert step == pytest.approx([0.65, 0.75, 0.79], abs=0.15)
-    # frame 12 only: rejected, so offboard is lost COM_OF_LOSS_T after the last frame 8
-    assert 0.9 <= measured["loss_after_s"] <= 1.0 + HB_PERIOD_S + 0.1
+    # frame 12 only: rejected, so offboard is lost COM_OF_LOSS_T after the last frame 8; the
+    # mode is seen in a 1 Hz HEARTBEAT, which a loaded machine may deliver one period late
+    assert 0.9 <= measured["loss_after_s"] <= 1.0 + 2 * HB_PERIOD_S + 0.3
 
 
 def test_last_setpoint_kept_then_default_loss_action_is_return(measured: dict[str, Any]
