@@ -10,19 +10,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import importlib.util
 import math
 import os
 import random
 import socket
 import sys
 from collections.abc import AsyncIterator, Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from aerolearn.core.types import VelocityCommand
+from sitl.endpoints import px4_sih as _px4_sih
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -33,18 +32,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("GPIOZERO_PIN_FACTORY", "mock")
 
 
-def _load_px4_sih() -> Any:
-    """tests/px4_sih.py as module ``px4_sih`` (tests run with --import-mode=importlib, so
-    tests/ is not on sys.path); test modules may then ``import px4_sih`` too."""
-    spec = importlib.util.spec_from_file_location("px4_sih", Path(__file__).with_name("px4_sih.py"))
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["px4_sih"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-px4_sih_mod = _load_px4_sih()
+# test modules ``import px4_sih`` (tests/ is not on sys.path under --import-mode=importlib)
+px4_sih_mod = sys.modules.setdefault("px4_sih", _px4_sih)
 
 
 @pytest.fixture

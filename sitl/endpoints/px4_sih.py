@@ -1,4 +1,4 @@
-"""Start and stop a real PX4 SITL with SIH physics (../shared/px4-sitl) for a test.
+"""Start and stop a real PX4 SITL with SIH physics (../shared/px4-sitl): tests, ``make run-px4``.
 
 Each start gets an instance 1-9 whose lock and fixed ports are free and its own free UDP
 ports for the offboard, GCS and truth links (never 14540/14550), so several PX4s (and
@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 90.0  # run-sih's own --timeout is this minus a margin
 # Ports PX4 binds for instance N (README "Ports"): these must be free for that instance.
 FIXED_PORT_BASES = (14580, 18570, 19450, 14280, 13030)
@@ -123,7 +123,7 @@ def candidate_instances() -> list[int]:
     return free
 
 
-def _free_ports(n: int) -> list[int]:
+def free_ports(n: int) -> list[int]:
     socks = []
     try:
         for _ in range(n):
@@ -138,7 +138,10 @@ def _free_ports(n: int) -> list[int]:
     return ports
 
 
-def start_sih(params: dict[str, float | int] | None = None, *, sitl: Path | None = None) -> Sih:
+Params = dict[str, float | int | str]
+
+
+def start_sih(params: Params | None = None, *, sitl: Path | None = None) -> Sih:
     """Start PX4 SIH on a free instance with free ports; waits until ready to arm.
 
     Tries the next free instance when run-sih refuses one (another process won the race).
@@ -150,7 +153,7 @@ def start_sih(params: dict[str, float | int] | None = None, *, sitl: Path | None
     pargs = [f"{k}={v}" for k, v in (params or {}).items()]
     errors = []
     for inst in candidate_instances()[:4]:
-        o, g, t = _free_ports(3)
+        o, g, t = free_ports(3)
         cmd = [str(sitl / "run-sih"), "--wait", "--timeout", str(int(START_TIMEOUT_S - 5)),
                "-i", str(inst), "-o", str(o), "-g", str(g), "-t", str(t),
                "-p", "SDLOG_BACKEND=0", *[a for p in pargs for a in ("-p", p)]]
@@ -175,7 +178,7 @@ def stop_sih(sih: Sih) -> None:
 
 
 @contextlib.contextmanager
-def running_sih(params: dict[str, float | int] | None = None) -> Iterator[Sih]:
+def running_sih(params: Params | None = None) -> Iterator[Sih]:
     """A started PX4 SIH for the block, stopped in ``finally``."""
     sih = start_sih(params)
     try:
