@@ -41,9 +41,6 @@ def _configure(path: str, data_dir: str | None, seed: int | None) -> AppConfig:
     return replace(cfg, run=run)
 
 
-def _data_dir_key(data_dir: str | None) -> str:
-    return "--data-dir" if data_dir is not None else "run.data_dir"
-
 
 async def cmd_run(path: str, data_dir: str | None, seed: int | None, fresh: bool) -> int:
     """``aerolearn run``: the whole SITL session (or a hardware session) with live output."""

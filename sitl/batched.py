@@ -222,6 +222,11 @@ class BatchedSim:
 
     # ---- outputs ----------------------------------------------------------------------
     @property
+    def pad_surface(self) -> tuple[float, float, float, float]:
+        """The pad now: (north, east, half size, top height), as ``surface_height`` takes it."""
+        return self._padt
+
+    @property
     def t_s(self) -> float:
         return self._k * self._h
 

@@ -31,6 +31,7 @@ from aerolearn.daemon.envelope import EnvelopeConfig, apply_envelope
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import Model
 from sitl.batched import BatchedSim
+from sitl.physics.plant import ARRAY
 from sitl.sim import PadConfig, SimConfig, Simulator
 from sitl.world.pad import surface_height
 
@@ -68,15 +69,10 @@ class Fleet(Protocol):
 
 def _observations(t_s: float, state: Arr, yaw: Arr, rel: Arr,
                   pad: tuple[float, float, float, float]) -> Observations:
-    alt = -state[:, 2] - surface_height(_NP, state[:, 0], state[:, 1], pad)
+    alt = -state[:, 2] - surface_height(ARRAY, state[:, 0], state[:, 1], pad)
     return Observations(t_s, rel, yaw, alt, state[:, 0:3], state[:, 3:6])
 
 
-class _NumpyWhere:
-    where = staticmethod(np.where)
-
-
-_NP = _NumpyWhere()
 
 
 class BatchedFleet:
@@ -96,7 +92,7 @@ class BatchedFleet:
 
     def observe(self) -> Observations:
         s = self.sim
-        return _observations(s.t_s, s.state, s.yaw_rad, s.pad_rel_heading_m(), s._pad_tuple())
+        return _observations(s.t_s, s.state, s.yaw_rad, s.pad_rel_heading_m(), s.pad_surface)
 
     def command(self, cmd: Arr) -> None:
         self.sim.set_velocity_setpoints(cmd)
