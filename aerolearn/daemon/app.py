@@ -109,7 +109,7 @@ async def open_daemon(
     try:
         recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
                                  fps=cfg.run.tick_hz, state_names=cfg.features.input_names,
-                                 lockstep=isinstance(clock, LockstepClock))
+                                 lockstep=clock.lockstep)
     except OSError as exc:
         raise _data_dir_error(cfg, root, exc) from None
     policy = PolicyRuntime(cfg, root / "policies")
