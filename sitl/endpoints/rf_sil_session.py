@@ -29,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from collections.abc import AsyncIterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,8 +47,39 @@ PORT_KEYS = ("board", "companion", "ctl", "truth", "mirror", "mocap")
 
 
 def sil_dir() -> Path:
+    """The rosflight-sil folder: $AEROLEARN_ROSFLIGHT_SIL or <repo>/../shared/rosflight-sil."""
     return Path(os.environ.get("AEROLEARN_ROSFLIGHT_SIL") or ROOT.parent / "shared" /
                 "rosflight-sil")
+
+
+RF_SIL_OPTIONS = (("--bind", "board"), ("--remote", "companion"), ("--ctl", "ctl"),
+                  ("--truth", "truth"), ("--mirror", "mirror"))
+
+
+def start_rf_sil(sil: Path, mem: Path, ports: Mapping[str, int], log: Path
+                 ) -> subprocess.Popen[bytes]:
+    """rf_sil with a fresh EEPROM file ``mem`` on loopback ``ports`` (keys: board,
+    companion, ctl, truth, mirror), its output to ``log``; stop it with ``kill()``."""
+    args = [str(sil / "rf_sil"), "--mem", str(mem)]
+    for option, name in RF_SIL_OPTIONS:
+        args += [option, f"127.0.0.1:{ports[name]}"]
+    with log.open("wb") as out:
+        return subprocess.Popen(args, stdout=out, stderr=out)
+
+
+@contextlib.asynccontextmanager
+async def board_monitor(port: int) -> AsyncIterator[BoardClient]:
+    """A 2.x BoardClient listening on ``port`` (rf_sil's mirror, or the companion port)."""
+    client: BoardClient
+    ep = BoardEndpoint("2", parse_udp_url(f"udpin:127.0.0.1:{port}"),
+                       lambda m: client.on_message(m), system_id=1, component_id=191,
+                       peer=("127.0.0.1", 9))
+    client = BoardClient(ep, 1)
+    await ep.open()
+    try:
+        yield client
+    finally:
+        ep.close()
 
 
 def free_ports(n: int) -> list[int]:
@@ -180,12 +212,7 @@ async def run_session(config: str, data_dir: str | None) -> int:
     ports = dict(zip(PORT_KEYS, free_ports(len(PORT_KEYS)), strict=True))
     with tempfile.TemporaryDirectory(prefix="rf_sil_") as tmp:
         cfg_path = session_config(config, ports, Path(tmp) / "session.toml")
-        args = [str(sil / "rf_sil"), "--mem", str(Path(tmp) / "rf_mem.bin")]
-        for key, name in (("--bind", "board"), ("--remote", "companion"), ("--ctl", "ctl"),
-                          ("--truth", "truth"), ("--mirror", "mirror")):
-            args += [key, f"127.0.0.1:{ports[name]}"]
-        with (Path(tmp) / "rf_sil.log").open("wb") as log:
-            proc = subprocess.Popen(args, stdout=log, stderr=log)
+        proc = start_rf_sil(sil, Path(tmp) / "rf_mem.bin", ports, Path(tmp) / "rf_sil.log")
         try:
             rc = await _fly(cfg_path, ports, data_dir)
         finally:
@@ -207,27 +234,23 @@ async def _fly(cfg_path: Path, ports: dict[str, int], data_dir: str | None) -> i
     bridge = MocapBridge(MocapBridgeConfig(
         truth_bind=f"127.0.0.1:{ports['truth']}", mocap_url=f"udpout:127.0.0.1:{ports['mocap']}",
         pad=PadConfig(motion="static", height_m=0.0)))
-    client: BoardClient
-    ep = BoardEndpoint("2", parse_udp_url(f"udpin:127.0.0.1:{ports['mirror']}"),
-                       lambda m: client.on_message(m), system_id=1, component_id=191,
-                       peer=("127.0.0.1", 9))
-    client = BoardClient(ep, 1)
     await bridge.open()
-    await ep.open()
-    pilot = SafetyPilot(ports["ctl"], bridge, client)
-    pilot_task = asyncio.create_task(pilot.run())
     try:
-        cmd = [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg_path)]
-        if data_dir:
-            cmd += ["--data-dir", data_dir]
-        daemon = await asyncio.create_subprocess_exec(*cmd)
-        rc = await daemon.wait()
+        async with board_monitor(ports["mirror"]) as client:
+            pilot = SafetyPilot(ports["ctl"], bridge, client)
+            pilot_task = asyncio.create_task(pilot.run())
+            try:
+                cmd = [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg_path)]
+                if data_dir:
+                    cmd += ["--data-dir", data_dir]
+                daemon = await asyncio.create_subprocess_exec(*cmd)
+                rc = await daemon.wait()
+            finally:
+                pilot_task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await pilot_task
     finally:
-        pilot_task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await pilot_task
         bridge.close()
-        ep.close()
     s = load_toml(str(cfg_path)).get("session", {})
     phases = [("demo", int(s.get("demos", 10))), ("rollout", int(s.get("rollouts", 6))),
               ("intervene", int(s.get("intervention_episodes", 4))),

@@ -7,13 +7,12 @@ Each rf_sil test starts its own rf_sil on free ports with a fresh EEPROM file in
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import os
 import signal
 import subprocess
 import sys
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,12 +23,12 @@ from aerolearn.control.reef import ReefConfig
 from aerolearn.core.clock import RealClock
 from aerolearn.core.errors import LinkError
 from aerolearn.core.types import HOLD
-from aerolearn.links.mavlink_target import MavlinkTargetConfig, parse_udp_url
+from aerolearn.links.mavlink_target import MavlinkTargetConfig
 from aerolearn.links.rosflight import dialect
-from aerolearn.links.rosflight.board import BoardClient, BoardEndpoint
 from aerolearn.links.rosflight.setup import SESSION_PARAMS, setup_board
 from aerolearn.links.rosflight_link import RosflightLink, RosflightLinkConfig
 from sitl.endpoints.mocap_bridge import MocapBridge, MocapBridgeConfig
+from sitl.endpoints.rf_sil_session import board_monitor, start_rf_sil
 from sitl.endpoints.rosflight_vehicle import RosflightVehicle, RosflightVehicleConfig
 from sitl.sim import PadConfig, SimConfig, Simulator
 from sitl.world.sensors import SensorConfig
@@ -187,12 +186,8 @@ def rf_sil(tmp_path: Path, free_port: Any) -> Iterator[RfSil]:
     if not (SIL_DIR / "rf_sil").exists():
         pytest.skip(f"no rf_sil in {SIL_DIR} (set AEROLEARN_ROSFLIGHT_SIL)")
     ports = [free_port() for _ in range(5)]
-    args = [str(SIL_DIR / "rf_sil"), "--mem", str(tmp_path / "rf_mem.bin")]
-    for key, port in zip(("--bind", "--remote", "--ctl", "--truth", "--mirror"), ports,
-                         strict=True):
-        args += [key, f"127.0.0.1:{port}"]
-    with (tmp_path / "rf_sil.log").open("wb") as log:
-        proc = subprocess.Popen(args, stdout=log, stderr=log)
+    names = dict(zip(("board", "companion", "ctl", "truth", "mirror"), ports, strict=True))
+    proc = start_rf_sil(SIL_DIR, tmp_path / "rf_mem.bin", names, tmp_path / "rf_sil.log")
     try:
         yield RfSil(proc, *ports)
     finally:
@@ -200,19 +195,6 @@ def rf_sil(tmp_path: Path, free_port: Any) -> Iterator[RfSil]:
         proc.wait(timeout=5)
 
 
-@contextlib.asynccontextmanager
-async def monitor(port: int) -> AsyncIterator[BoardClient]:
-    """A BoardClient listening on ``port`` (the companion port or rf_sil's mirror)."""
-    client: BoardClient
-    ep = BoardEndpoint("2", parse_udp_url(f"udpin:127.0.0.1:{port}"),
-                       lambda m: client.on_message(m), system_id=1, component_id=191,
-                       peer=("127.0.0.1", 9))
-    client = BoardClient(ep, 1)
-    await ep.open()
-    try:
-        yield client
-    finally:
-        ep.close()
 
 
 async def _set_up(sil: RfSil) -> Any:
@@ -236,7 +218,7 @@ async def test_setup_makes_the_firmware_defaults_armable(rf_sil: RfSil, report: 
 @needs_sil
 async def test_rc_arm_switch_arms_and_disarms(rf_sil: RfSil, wait: Any) -> None:
     await _set_up(rf_sil)
-    async with monitor(rf_sil.mirror) as board:
+    async with board_monitor(rf_sil.mirror) as board:
         await wait(lambda: board.status is not None and not board.status.armed, 5, "status")
         assert await rf_sil.ctl_cmd(f"ch {ARM_CH} 1") == "ok"  # override switch off:
         await wait(lambda: "RC throttle override must be active to arm" in  # refused
@@ -353,7 +335,7 @@ async def test_rc_takes_over_when_the_link_process_is_killed(
     await bridge.open()
     proc = None
     try:
-        async with monitor(rf_sil.mirror) as board:
+        async with board_monitor(rf_sil.mirror) as board:
             # the pilot keeps holding HOVER_M on RC
             await _take_off(rf_sil, bridge, lambda: board.status, wait)
             proc = await asyncio.create_subprocess_exec(
