@@ -27,7 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from sitl.endpoints.px4_sih import Sih, free_ports, sitl_dir, start_sih, stop_sih  # noqa: E402
+from sitl.endpoints.ports import free_ports  # noqa: E402
+from sitl.endpoints.px4_sih import Sih, sitl_dir, start_sih, stop_sih  # noqa: E402
 
 PX4_PARAMS = {"COM_OBL_RC_ACT": 4}  # offboard lost (daemon killed): land, not RTL
 

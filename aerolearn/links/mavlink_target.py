@@ -226,6 +226,15 @@ class VehiclePose(NamedTuple):
     yaw_rad: float
 
 
+def euler_from_quat(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """ZYX roll, pitch, yaw (rad) of a w-x-y-z quaternion (body FRD -> NED)."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
 def body_frd_to_heading(
     v: tuple[float, float, float], roll_rad: float, pitch_rad: float
 ) -> tuple[float, float, float]:

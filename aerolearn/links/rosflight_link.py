@@ -59,6 +59,7 @@ from aerolearn.core.types import (
 from aerolearn.links.mavlink_target import (
     MavlinkTargetSource,
     VehiclePose,
+    euler_from_quat,
     heading_to_ned,
     ned_to_heading,
     parse_udp_url,
@@ -66,7 +67,7 @@ from aerolearn.links.mavlink_target import (
 )
 from aerolearn.links.rosflight.board import offboard_control, version_major
 from aerolearn.links.rosflight.link_config import RosflightLinkConfig
-from aerolearn.links.rosflight.mocap_view import MocapView, euler_from_quat
+from aerolearn.links.rosflight.mocap_view import MocapView
 
 FIRMWARE_COMPONENT_ID = 250
 MAX_RATE_RAD_S, MAX_ACCEL_MPS2, MAX_RANGE_M = 50.0, 1000.0, 100.0  # beyond: not a reading
@@ -221,7 +222,7 @@ class RosflightLink:
             return
         self.client.on_message(msg)
         if kind == "ATTITUDE_QUATERNION":
-            self._att, self._t_att = euler_from_quat(msg.q1, msg.q2, msg.q3, msg.q4), now
+            self._att, self._t_att = euler_from_quat((msg.q1, msg.q2, msg.q3, msg.q4)), now
             self._quat_rates = ((msg.q1, msg.q2, msg.q3, msg.q4),
                                 (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
             self._control(msg.time_boot_ms * 1e-3)

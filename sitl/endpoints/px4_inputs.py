@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from aerolearn.links.mavlink_target import euler_from_quat
+
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
@@ -81,15 +83,6 @@ class Snapshot:
     altitude_m: float  # above the surface below (range finder)
     accel_frd_mps2: tuple[float, float, float]
     pad_rel_heading_m: tuple[float, float, float] | None
-
-
-def euler_from_quat(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """ZYX roll, pitch, yaw of a w-x-y-z quaternion (body FRD -> NED)."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def snapshot_from_sim(sim: Any) -> Snapshot:

@@ -21,6 +21,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from sitl.endpoints.ports import free_ports
+
 ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 90.0  # run-sih's own --timeout is this minus a margin
 # Ports PX4 binds for instance N (README "Ports"): these must be free for that instance.
@@ -121,21 +123,6 @@ def candidate_instances() -> list[int]:
             and all(_udp_free(b + n) for b in FIXED_PORT_BASES)]
     random.shuffle(free)
     return free
-
-
-def free_ports(n: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        ports = [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-    assert not {14540, 14550} & set(ports)
-    return ports
 
 
 Params = dict[str, float | int | str]

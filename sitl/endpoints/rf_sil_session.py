@@ -38,6 +38,7 @@ from aerolearn.core.errors import AerolearnError
 from aerolearn.links.mavlink_target import parse_udp_url
 from aerolearn.links.rosflight.board import BoardClient, BoardEndpoint
 from sitl.endpoints.mocap_bridge import MocapBridge, MocapBridgeConfig
+from sitl.endpoints.ports import free_ports
 from sitl.world.pad import PadConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -80,17 +81,6 @@ async def board_monitor(port: int) -> AsyncIterator[BoardClient]:
         yield client
     finally:
         ep.close()
-
-
-def free_ports(n: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 class SafetyPilot:

@@ -45,11 +45,16 @@ from typing import Any
 from aerolearn.core.config import check_range
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import StartPose, VelocityCommand
-from aerolearn.links.mavlink_target import MAV_FRAME_LOCAL_NED, UdpMavlink, UdpUrl, parse_udp_url
+from aerolearn.links.mavlink_target import (
+    MAV_FRAME_LOCAL_NED,
+    UdpMavlink,
+    UdpUrl,
+    euler_from_quat,
+    parse_udp_url,
+)
 from aerolearn.links.rosflight.board import decode_param, encode_param
 from aerolearn.links.rosflight.dialect import FIRMWARE_COMPONENT_ID, load_dialect
 from sitl.endpoints.px4_emulation import VehicleEvent
-from sitl.endpoints.px4_inputs import euler_from_quat
 
 MODE_PASS_THROUGH, MODE_RATE, MODE_ANGLE = 0, 1, 2
 #: per mode, the largest |x|, |y| and |z| an OFFBOARD_CONTROL may carry (F must be in 0..1):

@@ -47,6 +47,7 @@ from aerolearn.links.mavlink_target import (
     MAV_FRAME_BODY_FRD,
     MAV_FRAME_LOCAL_NED,
     UdpMavlink,
+    euler_from_quat,
     heading_to_body_frd,
     heading_to_ned,
     parse_udp_url,
@@ -58,7 +59,6 @@ from sitl.endpoints.sih_truth import (
     TouchdownDetector,
     VehicleTruth,
     decode_hil_state,
-    euler,
     extrapolate,
     world_truth,
 )
@@ -208,7 +208,7 @@ class PadCamera:
             self.counters.no_truth += 1
             return
         v = extrapolate(v, t_s)
-        roll, pitch, yaw = euler(v.quat_wxyz)
+        roll, pitch, yaw = euler_from_quat(v.quat_wxyz)
         pn, pe, _, _ = self.pad_state(t_s)
         self.counters.frames += 1
         self._queue.capture(t_s, v.pos_ned_m, yaw, (pn, pe, -self.pad.height_m))

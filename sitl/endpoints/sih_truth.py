@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 
 from aerolearn.core.config import check_range
 from aerolearn.core.types import LandingOutcome
+from aerolearn.links.mavlink_target import euler_from_quat
 from sitl.state import TruthState
 from sitl.world.pad import PadConfig, landing_outcome
 
@@ -104,15 +105,6 @@ def encode_hil_state(mav: Any, origin: GeoOrigin, pos_ned_m: tuple[float, float,
         0, 0, 0)
 
 
-def euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """ZYX roll, pitch, yaw of a w-x-y-z quaternion (body FRD → NED)."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 def extrapolate(v: VehicleTruth, t_s: float, max_s: float = 0.2) -> VehicleTruth:
     """The sample moved on at its velocity to ``t_s`` (at most ``max_s``): a 25 Hz truth
     read at a 50 Hz tick or a 30 Hz camera frame."""
@@ -133,7 +125,7 @@ def world_truth(v: VehicleTruth, pad: PadConfig, pad_state: tuple[float, float, 
                 landed: bool = False) -> TruthState:
     """Vehicle + pad (north, east, v_north, v_east) as the simulator's :class:`TruthState`."""
     pn, pe, pvn, pve = pad_state
-    (n, e, d), yaw = v.pos_ned_m, euler(v.quat_wxyz)[2]
+    (n, e, d), yaw = v.pos_ned_m, euler_from_quat(v.quat_wxyz)[2]
     c, s = math.cos(yaw), math.sin(yaw)
     dn, de, dd = pn - n, pe - e, -pad.height_m - d
     return TruthState(

@@ -3,7 +3,6 @@ of the flight that the simulated pilot watches on a ROSflight session."""
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 
@@ -22,11 +21,3 @@ class MocapView(NamedTuple):
     pad_rel_heading_m: tuple[float, float, float]
     rotor_speed_rad_s: tuple[float, float, float, float]
     landed: bool
-
-
-
-def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw

@@ -24,6 +24,7 @@ from aerolearn.links.mavlink_target import (
     MavlinkTargetSource,
     VehiclePose,
     body_frd_to_heading,
+    euler_from_quat,
     heading_to_body_frd,
 )
 from aerolearn.links.mavsdk_link import MavsdkLink, MavsdkLinkConfig
@@ -38,7 +39,6 @@ from sitl.endpoints.sih_truth import (
     VehicleTruth,
     decode_hil_state,
     encode_hil_state,
-    euler,
     geodetic_to_ned,
     ned_to_geodetic,
     world_truth,
@@ -67,7 +67,7 @@ def test_geodesy_round_trip_and_degE7_quantisation(ned: tuple[float, float, floa
     assert abs(v.pos_ned_m[0] - ned[0]) < 0.006 and abs(v.pos_ned_m[1] - ned[1]) < 0.004
     assert abs(v.pos_ned_m[2] - ned[2]) < 0.001
     assert v.vel_ned_mps == pytest.approx((0.5, -0.25, 0.1))
-    assert euler(v.quat_wxyz)[2] == pytest.approx(0.8, abs=1e-6)
+    assert euler_from_quat(v.quat_wxyz)[2] == pytest.approx(0.8, abs=1e-6)
 
 
 def test_a_sih_rest_sample_is_the_home_on_the_floor() -> None:
@@ -76,7 +76,7 @@ def test_a_sih_rest_sample_is_the_home_on_the_floor() -> None:
         0, [-1.0, 0.0, 6.4e-9, 2.8e-9], 0, 0, 0, 473977432, 85455942, 489399, 0, 0, 0,
         0, 0, 0, 0, 0)
     v = decode_hil_state(msg, ORIGIN, 0.0)
-    assert v.quat_wxyz[0] == 1.0 and abs(euler(v.quat_wxyz)[2]) < 1e-6
+    assert v.quat_wxyz[0] == 1.0 and abs(euler_from_quat(v.quat_wxyz)[2]) < 1e-6
     assert math.hypot(*v.pos_ned_m[:2]) < 0.2 and abs(v.pos_ned_m[2]) < 0.002
 
 
@@ -181,7 +181,7 @@ async def test_local_ned_frames_reach_a_target_source(
 
     def pose() -> VehiclePose:
         t = vehicle.sim.truth()
-        r, p, y = euler(t.quat_wxyz)
+        r, p, y = euler_from_quat(t.quat_wxyz)
         return VehiclePose(t.pos_ned_m, r, p, y)
 
     src = MavlinkTargetSource(MavlinkTargetConfig(url=f"udpin:127.0.0.1:{lt_port}",
@@ -253,7 +253,7 @@ async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_mod
                     seen = tgt
                     t_cap = now - lat - 0.003  # polling: on average half a 5 ms period late
                     ref = min(history, key=lambda h: abs(h[0] - t_cap))[1]
-                    roll, pitch, _ = euler(ref.quat_wxyz)
+                    roll, pitch, _ = euler_from_quat(ref.quat_wxyz)
                     body = heading_to_body_frd(tgt.pad_rel_heading_m, *link.tel.att[:2])
                     levelled = body_frd_to_heading(body, roll, pitch)
                     residuals += normalised(levelled, ref.pad_rel_heading_m, cam.cfg.sensors)
