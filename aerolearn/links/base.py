@@ -7,8 +7,11 @@ tick therefore never waits on the network.
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import Callable
 from typing import Protocol
 
+from aerolearn.core.errors import LinkError
 from aerolearn.core.types import (
     LandingOutcome,
     StartPose,
@@ -69,3 +72,14 @@ class TargetSource(Protocol):
     def latest_target(self) -> TargetState | None:
         """Newest pad measurement, or None."""
         ...
+
+
+async def wait_for(origin: str, cond: Callable[[], bool], timeout_s: float, what: str,
+                   poll_s: float = 0.02) -> None:
+    """Poll ``cond`` until it holds; LinkError("``what`` within ``timeout_s`` s") if not."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            while not cond():
+                await asyncio.sleep(poll_s)
+    except TimeoutError:
+        raise LinkError(origin, f"{what} within {timeout_s} s") from None

@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 
 from aerolearn.core.errors import LinkError
 from aerolearn.links.abandonable import call_abandonable
+from aerolearn.links.base import wait_for
 from aerolearn.links.mavsdk_config import MavsdkLinkConfig
 from aerolearn.links.mavsdk_telemetry import MavsdkTelemetry
 from aerolearn.links.px4_failsafe import PARAMS, mismatches, report_line
@@ -168,12 +169,7 @@ class MavsdkCalls:
         return await self._call(make, what)
 
     async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        try:
-            async with asyncio.timeout(timeout_s):
-                while not cond():
-                    await asyncio.sleep(0.02)
-        except TimeoutError:
-            raise LinkError(self.name, f"{what} within {timeout_s} s") from None
+        await wait_for(self.name, cond, timeout_s, what)
 
 
 def mavsdk_timed_out(exc: BaseException) -> bool:

@@ -43,6 +43,7 @@ import asyncio
 import contextlib
 import logging
 import math
+from collections.abc import Callable
 from typing import Any
 
 from aerolearn.control.reef import ReefVelocityController
@@ -56,6 +57,7 @@ from aerolearn.core.types import (
     VehicleState,
     VelocityCommand,
 )
+from aerolearn.links.base import wait_for
 from aerolearn.links.mavlink_target import (
     MavlinkTargetSource,
     VehiclePose,
@@ -425,13 +427,8 @@ class RosflightLink:
             self._active = False  # OFFBOARD_TIMEOUT: RC (the safety pilot) takes over
         self.send(HOLD)
 
-    async def _wait_for(self, cond: Any, timeout_s: float, what: str) -> None:
-        try:
-            async with asyncio.timeout(timeout_s):
-                while not cond():
-                    await asyncio.sleep(0.02)
-        except TimeoutError:
-            raise LinkError(self.name, f"{what} within {timeout_s} s") from None
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+        await wait_for(self.name, cond, timeout_s, what)
 
 
 def _plausible(kind: str, msg: Any) -> bool:
