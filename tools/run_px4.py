@@ -68,9 +68,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data-dir", default=None, help="override [run] data_dir")
     p.add_argument("--keep-data", action="store_true", help="do not clear the data dir first")
     p.add_argument("-p", "--param", action="append", default=[], help="PX4 NAME=VALUE")
+    p.add_argument("--log-file", default=None,
+                   help="also write aerolearn's INFO log to this file (default: none)")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    fmt = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+    logging.basicConfig(level=logging.WARNING, format=fmt)
+    if args.log_file:
+        handler = logging.FileHandler(args.log_file)
+        handler.setFormatter(logging.Formatter(fmt))
+        logging.getLogger().addHandler(handler)
+        logging.getLogger("aerolearn").setLevel(logging.INFO)
     logging.getLogger("aerolearn.links.truth").setLevel(logging.INFO)  # PX4 estimate vs truth
     from aerolearn.commands import run_session
     from aerolearn.core.errors import AerolearnError

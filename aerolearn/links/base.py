@@ -75,11 +75,13 @@ class TargetSource(Protocol):
 
 
 async def wait_for(origin: str, cond: Callable[[], bool], timeout_s: float, what: str,
-                   poll_s: float = 0.02) -> None:
-    """Poll ``cond`` until it holds; LinkError("``what`` within ``timeout_s`` s") if not."""
+                   poll_s: float = 0.02, detail: Callable[[], str] | None = None) -> None:
+    """Poll ``cond`` until it holds; LinkError("``what`` within ``timeout_s`` s") if not,
+    with ``detail()`` (the state that kept ``cond`` false) appended when given."""
     try:
         async with asyncio.timeout(timeout_s):
             while not cond():
                 await asyncio.sleep(poll_s)
     except TimeoutError:
-        raise LinkError(origin, f"{what} within {timeout_s} s") from None
+        why = f" ({detail()})" if detail is not None else ""
+        raise LinkError(origin, f"{what} within {timeout_s} s{why}") from None

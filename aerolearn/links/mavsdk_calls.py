@@ -168,8 +168,9 @@ class MavsdkCalls:
                 self.retried_commands += 1
         return await self._call(make, what)
 
-    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        await wait_for(self.name, cond, timeout_s, what)
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str,
+                        detail: Callable[[], str] | None = None) -> None:
+        await wait_for(self.name, cond, timeout_s, what, detail=detail)
 
 
 def mavsdk_timed_out(exc: BaseException) -> bool:

@@ -337,7 +337,17 @@ class MavsdkLink(MavsdkCalls):
             return err <= self.cfg.start_tolerance_m and dyaw < 0.1 and math.hypot(
                 *st.vel[:2]) < 0.2
 
-        await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose")
+        def state() -> str:
+            st = self.tel
+            err = math.dist(st.pos, (start.north_m, start.east_m, -start.altitude_m))
+            dyaw = abs(math.remainder(st.att[2] - start.yaw_rad, 2 * math.pi))
+            age = "never" if st.t_pos is None else f"{self.clock.now() - st.t_pos:.2f} s old"
+            return (f"{err:.2f} m from it, yaw off {dyaw:.2f} rad, "
+                    f"{math.hypot(*st.vel[:2]):.2f} m/s, mode {self.flight_mode}, "
+                    f"position {age}")
+
+        await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose",
+                             state)
         zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
         await self._call(lambda: off.set_velocity_body(zero), "zero setpoint")
 

@@ -396,7 +396,13 @@ class RosflightLink:
             self.send(VelocityCommand(f, r, dn, 0.0))
             return False
 
-        await self._wait_for(step, c.start_timeout_s, "did not reach the start pose")
+        def state() -> str:
+            s = self.latest_vehicle()
+            if s is None:
+                return "no vehicle state"
+            return f"{math.dist(target, s.pos_ned_m):.2f} m from it"
+
+        await self._wait_for(step, c.start_timeout_s, "did not reach the start pose", state)
 
     async def end_episode(self) -> LandingOutcome | None:
         """Descend until the range says landed, stop commanding, wait for the disarm."""
@@ -427,8 +433,9 @@ class RosflightLink:
             self._active = False  # OFFBOARD_TIMEOUT: RC (the safety pilot) takes over
         self.send(HOLD)
 
-    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        await wait_for(self.name, cond, timeout_s, what)
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str,
+                        detail: Callable[[], str] | None = None) -> None:
+        await wait_for(self.name, cond, timeout_s, what, detail=detail)
 
 
 def _plausible(kind: str, msg: Any) -> bool:
