@@ -244,11 +244,20 @@ class MavsdkLink(MavsdkCalls):
             sp = VelocityBodyYawspeed(c.forward_mps, c.right_mps, c.down_mps,
                                       math.degrees(c.yaw_rate_rad_s))
             try:
-                await self._bounded(self._p["offboard"].set_velocity_body(sp),
-                                    "set_velocity_body")
+                await self._bounded(asyncio.get_running_loop().run_in_executor(
+                    None, self._push_velocity, sp), "set_velocity_body")
                 self.sent_setpoints += 1
             except LinkError:
                 self.failed_setpoints += 1
+
+    def _push_velocity(self, sp: Any) -> None:
+        """In the executor thread: send ``sp`` only if still streaming *now*. A call queued
+        behind other executor work (inference, checkpoints) can run after the episode ended;
+        unguarded, its velocity setpoint replaced the next episode's fly-to position setpoint
+        in MAVSDK's re-send and PX4 held position instead of flying to the start."""
+        off = self._s.get("offboard")
+        if self._streaming and off is not None:
+            off.set_velocity_body(sp)
 
     # -- the Link interface -------------------------------------------------------------
     def latest_vehicle(self) -> VehicleState | None:
@@ -328,7 +337,6 @@ class MavsdkLink(MavsdkCalls):
         off = self._s["offboard"]
         target = PositionNedYaw(start.north_m, start.east_m, -start.altitude_m,
                                 math.degrees(start.yaw_rad))
-        await self._call(lambda: off.set_position_ned(target), "set_position_ned")
 
         def arrived() -> bool:
             st = self.tel
@@ -346,8 +354,17 @@ class MavsdkLink(MavsdkCalls):
                     f"{math.hypot(*st.vel[:2]):.2f} m/s, mode {self.flight_mode}, "
                     f"position {age}")
 
-        await self._wait_for(arrived, self.cfg.start_timeout_s, "did not reach the start pose",
-                             state)
+        t_end = self.clock.now() + self.cfg.start_timeout_s
+        while True:  # re-assert the setpoint each second: nothing stale may replace it
+            await self._call(lambda: off.set_position_ned(target), "set_position_ned")
+            left = t_end - self.clock.now()
+            try:
+                await self._wait_for(arrived, max(0.0, min(1.0, left)), "")
+                break
+            except LinkError:
+                if left <= 1.0:
+                    raise LinkError(self.name, f"did not reach the start pose within "
+                                    f"{self.cfg.start_timeout_s} s ({state()})") from None
         zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
         await self._call(lambda: off.set_velocity_body(zero), "zero setpoint")
 
