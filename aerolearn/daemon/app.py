@@ -74,6 +74,15 @@ def _link_for(cfg: AppConfig, clock: Clock, link_cls: Any = None) -> Any:
     return link
 
 
+def _view_for(cfg: AppConfig) -> Any:
+    """The ground-station view's server, its socket bound, or None (``[view]``)."""
+    if not cfg.view.enabled:
+        return None
+    from aerolearn.daemon.view import ViewServer
+
+    return ViewServer(cfg.view)
+
+
 def _data_dir_error(cfg: AppConfig, root: Path, exc: OSError) -> ConfigError:
     where = exc.filename or root
     return ConfigError("run.data_dir", f"{str(root)!r} is not a writable folder ({where}: "
@@ -120,10 +129,14 @@ async def open_daemon(
     bind = getattr(gamepad, "bind_cue", None)
     if bind is not None:  # the simulated pilot watches the cue the daemon shows
         bind(lambda: daemon.cue)
+    view = None
     try:
+        daemon.view = view = _view_for(cfg)  # a busy port is refused before the link connects
         await link.connect()
         yield daemon
     finally:
+        if view is not None:
+            view.close()
         await policy.aclose()
         await recorder.aclose()
 

@@ -20,6 +20,7 @@ from aerolearn.core.types import (
     Source,
     StartPose,
     TargetState,
+    VehicleState,
     VelocityCommand,
 )
 from aerolearn.daemon.arbiter import Decision
@@ -142,9 +143,8 @@ def estimate_outcome(
     heading frame to NED (vehicle minus pad centre). None without a pad measurement."""
     if snap is None or snap.vehicle is None or snap.target is None:
         return None
-    v, (px, py, _) = snap.vehicle, snap.target.pad_rel_heading_m
-    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
-    x_m, y_m = -(c * px - s * py), -(s * px + c * py)
+    v = snap.vehicle
+    x_m, y_m = vehicle_from_pad_ned_m(v, snap.target)
     vn, ve, vd = v.vel_ned_mps
     half, base = pad_size_m / 2, base_square_m / 2
     return LandingOutcome(
@@ -154,6 +154,14 @@ def estimate_outcome(
         duration_s=v.t_s - t0_s, reason="touchdown (daemon estimate)" if v.landed else "ended",
         in_base_square=v.landed and abs(x_m) <= base and abs(y_m) <= base,
     )
+
+
+def vehicle_from_pad_ned_m(v: VehicleState, t: TargetState) -> tuple[float, float]:
+    """Where the vehicle is from the pad centre (north, east; m): the pad measurement
+    rotated from the heading frame to NED and negated."""
+    px, py, _ = t.pad_rel_heading_m
+    c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
+    return -(c * px - s * py), -(s * px + c * py)
 
 
 def unflown_outcome(reason: str, duration_s: float) -> LandingOutcome:

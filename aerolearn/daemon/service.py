@@ -82,6 +82,7 @@ from aerolearn.daemon.flight import EpisodeFlow
 from aerolearn.daemon.sdnotify import Notifier
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
+from aerolearn.daemon.view_state import ViewFrame, ViewHook
 from aerolearn.data.recorder import Recorder
 from aerolearn.gamepads import Gamepad
 from aerolearn.learning.policy_runtime import PolicyRuntime, TrainingReport
@@ -149,6 +150,7 @@ class Daemon(EpisodeFlow):
         self.last_decision: Decision | None = None  # the arbiter's, for on_tick observers
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
         self.notifier = Notifier.from_env()  # systemd READY/WATCHDOG (no-op off systemd)
+        self.view: ViewHook | None = None  # the ground-station view ([view], app.py)
 
     # -- lifecycle ------------------------------------------------------------------------
     async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
@@ -172,6 +174,8 @@ class Daemon(EpisodeFlow):
                     tg.create_task(self._cue_loop(), name="cues"),
                     tg.create_task(self.policy.run(), name="trainer"),
                 ]
+                if self.view is not None:
+                    workers.append(tg.create_task(self.view.run(self), name="view"))
                 main = tg.create_task(self._session_until_stop(session), name="session")
                 self.notifier.ready(f"link {self.cfg.link_type} up")
                 try:
@@ -373,6 +377,9 @@ class Daemon(EpisodeFlow):
         sample = self._sample(now_s, ep, x, cmd, decision, est)
         self.recorder.record(sample)
         self._account(ep, decision.source, est)
+        if self.view is not None:  # a latest-value slot: never blocks the tick
+            self.view.offer(ViewFrame(sample, snap, decision.reason, self.cue,
+                                      self.thresholds, ep.spec, self._episode_t0_s))
         if self.on_tick is not None:
             self.on_tick(self, sample)
         self._data_seen = self._data_seen or not snap.land

@@ -30,6 +30,7 @@ from aerolearn.cues.levels import CueDebounce, CueThresholds
 from aerolearn.daemon.arbiter import ArbiterConfig
 from aerolearn.daemon.envelope import EnvelopeConfig
 from aerolearn.daemon.telemetry import TelemetryConfig
+from aerolearn.daemon.view_state import ViewConfig
 from aerolearn.data.journal import JournalConfig
 from aerolearn.gamepads import GamepadConfig
 from aerolearn.learning.features import FeatureSpec
@@ -193,6 +194,7 @@ class AppConfig:
     pilot: PilotConfig = field(default_factory=PilotConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)  # the pad camera beside a real link
+    view: ViewConfig = field(default_factory=ViewConfig)  # the ground-station web page
     source: str = ""
 
     def link_classes(self) -> tuple[Any, Any]:
