@@ -66,6 +66,8 @@ async def run_session(cfg: AppConfig, fresh: bool = False, *, data_dir_flag: boo
     async with open_daemon(cfg) as daemon:
         origin = time.time() - daemon.clock.now()
         print(f"aerolearn: daemon clock t=0 at unix {origin:.3f}", flush=True)
+        if daemon.view is not None:
+            print(f"aerolearn: ground-station view at {daemon.view.url}", flush=True)
         results = await daemon.run(lambda d: _sitl_session(d, cfg))
     if daemon.recorder.data_lost:  # e.g. a full disk until the end: exit 1, not 0
         print(f"\naerolearn: flight data lost: {daemon.recorder.data_lost}", file=sys.stderr,

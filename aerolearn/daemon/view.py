@@ -133,13 +133,13 @@ class ViewServer:
         if now >= self._next_poll:
             self._next_poll = now + OUTCOME_POLL_S
             for msg in self._new_outcomes(daemon):
-                self._broadcast(json.dumps(msg))
+                self.broadcast(json.dumps(msg))
         taken = self.slot.take()
         if taken is not None:
             msg = tick_message(*taken)
             self._last_tick = msg
             self._history.append(msg)
-            self._broadcast(json.dumps(msg))
+            self.broadcast(json.dumps(msg))
             self.sent += 1
 
     def _new_outcomes(self, daemon: Daemon) -> list[dict[str, Any]]:
@@ -151,7 +151,7 @@ class ViewServer:
                 new.append(self._outcomes[index])
         return new
 
-    def _broadcast(self, text: str) -> None:
+    def broadcast(self, text: str) -> None:
         """Write ``text`` to every client that keeps up; drop the others."""
         limit = self.cfg.max_buffer_kib * 1024
         for ws in [ws for ws in self.clients if ws.transport.get_write_buffer_size() > limit]:

@@ -72,6 +72,8 @@ class ViewFrame(NamedTuple):
 class ViewHook(Protocol):
     """What the daemon sees of the view: a non-blocking hand-over and a task to run."""
 
+    url: str  # where the page is served
+
     def offer(self, frame: ViewFrame) -> None: ...
 
     async def run(self, daemon: Any) -> None: ...

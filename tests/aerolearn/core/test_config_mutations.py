@@ -114,8 +114,8 @@ def test_the_sweep_covers_every_section_of_every_shipped_config() -> None:
     assert len(SHIPPED) == 6
     keys = {k for _, k, _ in MUTATIONS}
     for table in ("run", "policy", "trainer", "cue_levels", "cues", "gamepad", "arbiter",
-                  "envelope", "telemetry", "journal", "pilot", "session", "link.sim.sensors",
-                  "link.sim.inner_loop", "link.reef.u", "link.mocap"):
+                  "envelope", "telemetry", "journal", "pilot", "session", "view",
+                  "link.sim.sensors", "link.sim.inner_loop", "link.reef.u", "link.mocap"):
         assert any(k.startswith(table + ".") for k in keys), table
     assert len(MUTATIONS) > 400
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import shutil
+import socket
 import urllib.error
 import urllib.request
 from collections.abc import Callable
@@ -45,6 +46,7 @@ class Watched:
     node_lines: list[dict[str, Any]] = field(default_factory=list)
     http: dict[str, tuple[int, str, bytes]] = field(default_factory=dict)
     records: dict[int, Any] = field(default_factory=dict)
+    late_hello: dict[str, Any] = field(default_factory=dict)  # of a page opened at the end
     record: dict[tuple[int, int], tuple[float, float, int, int, bool]] = field(
         default_factory=dict)  # (episode, frame) → t_s, uncertainty, source, leds, buzzer
 
@@ -114,6 +116,8 @@ async def _watch(root: Path) -> Watched:
             await _until(lambda: len(dd.recorder.episode_records()) == flown, "episodes stored")
             await _until(lambda: sum(m["type"] == "outcome" for m in w.msgs) == flown,
                          "outcomes sent")
+            async with connect(base.replace("http", "ws") + "ws", max_size=None) as late:
+                w.late_hello = json.loads(await late.recv())
             return flown
 
         flown = await d.run(session)
@@ -226,6 +230,53 @@ def test_page_model_shows_the_recorded_uncertainty_and_authority(watched: Watche
     changes = [tuple(a) for t in watched.ticks for a in t["auth"]]
     assert [(s["t0"], s["src"], s["ep"]) for s in segments] == changes
     assert {o["episode"] for o in lines[-1]["outcomes"]} == set(watched.records)
+
+
+def test_a_page_opened_late_gets_the_history_and_every_outcome(watched: Watched) -> None:
+    hello = watched.late_hello
+    assert hello["type"] == "hello" and hello["pad_size_m"] == _cfg().run.pad_size_m
+    history = hello["history"]
+    assert history and history == watched.ticks[-len(history):]
+    assert hello["outcomes"] == [m for m in watched.msgs if m["type"] == "outcome"]
+
+
+async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
+    tmp_path: Path,
+) -> None:
+    """A page that stops reading (a laptop gone to sleep) is dropped once more than
+    ``max_buffer_kib`` waits for it; the page that reads gets every message."""
+    cfg = replace(_cfg(), view=ViewConfig(enabled=True, port=0, max_buffer_kib=64))
+    payload = "x" * 128 * 1024
+    got: list[int] = []
+
+    async def session(d: Any) -> int:
+        url = f"ws://127.0.0.1:{d.view.port}/ws"
+        small = socket.socket()  # a small receive window: the kernel cannot hide the stall
+        small.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        small.connect(("127.0.0.1", d.view.port))
+        async with connect(url, max_size=None, compression=None) as reader, \
+                connect(url, max_size=None, max_queue=1, sock=small,
+                        compression=None) as _stalled:
+
+            async def read() -> None:
+                await reader.recv()  # hello
+                while True:
+                    got.append(len(await reader.recv()))
+
+            task = asyncio.create_task(read())
+            await _until(lambda: len(d.view.clients) == 2, "clients connected")
+            sent = 0
+            while d.view.dropped == 0 and sent < 400:  # 50 MB: far beyond socket buffers
+                d.view.broadcast(payload)
+                sent += 1
+                await _until(lambda n=sent: len(got) == n, "the reader keeps up")  # type: ignore[misc]
+            task.cancel()
+            return sent
+
+    async with open_daemon(cfg, tmp_path) as d:
+        sent = await d.run(session)
+        assert d.view is not None and d.view.dropped == 1
+    assert sent < 400 and got == [len(payload)] * sent
 
 
 def test_view_refuses_a_remote_host_unless_allowed_and_a_busy_port() -> None:
