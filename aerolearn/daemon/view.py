@@ -36,7 +36,7 @@ from aerolearn.daemon.view_state import (
     ViewConfig,
     ViewFrame,
     ViewSlot,
-    hello_message,
+    hello_text,
     outcome_message,
     tick_message,
 )
@@ -84,10 +84,10 @@ class ViewServer:
         self.clients: set[ServerConnection] = set()
         self.dropped = 0  # clients dropped for falling behind
         self.sent = 0  # tick messages sent
-        self._history: deque[dict[str, Any]] = deque(
+        self._history: deque[str] = deque(  # encoded tick messages
             maxlen=max(1, int(cfg.history_s * cfg.rate_hz)))
         self._outcomes: dict[int, dict[str, Any]] = {}
-        self._last_tick: dict[str, Any] | None = None
+        self._last_tick = "null"  # encoded, for GET /state
         self._daemon: Daemon | None = None
         self._next_poll = 0.0
         self._page = page_html()
@@ -109,7 +109,7 @@ class ViewServer:
         self._daemon = daemon
         server: Server = await serve(self._client, sock=sock, process_request=self._http,
                                      ping_interval=5.0, ping_timeout=10.0, close_timeout=1.0,
-                                     max_size=2**16)
+                                     max_size=2**16, compression=None)
         log.info("ground-station view at %s", self.url)
         try:
             await self._send_loop(daemon)
@@ -136,10 +136,10 @@ class ViewServer:
                 self.broadcast(json.dumps(msg))
         taken = self.slot.take()
         if taken is not None:
-            msg = tick_message(*taken)
-            self._last_tick = msg
-            self._history.append(msg)
-            self.broadcast(json.dumps(msg))
+            text = json.dumps(tick_message(*taken))
+            self._last_tick = text
+            self._history.append(text)
+            self.broadcast(text)
             self.sent += 1
 
     def _new_outcomes(self, daemon: Daemon) -> list[dict[str, Any]]:
@@ -163,11 +163,10 @@ class ViewServer:
         broadcast(self.clients, text)
 
     def _hello(self) -> str:
-        run = self._daemon.cfg.run if self._daemon is not None else None
-        return json.dumps(hello_message(
-            run.pad_size_m if run else 1.0, run.base_square_m if run else 0.5,
-            run.tick_hz if run else 50.0, list(self._history),
-            [self._outcomes[i] for i in sorted(self._outcomes)]))
+        assert self._daemon is not None
+        run = self._daemon.cfg.run
+        return hello_text(run.pad_size_m, run.base_square_m, run.tick_hz, list(self._history),
+                          [self._outcomes[i] for i in sorted(self._outcomes)])
 
     async def _client(self, ws: ServerConnection) -> None:
         """One page: hello, then it only listens (anything it sends is read and ignored)."""
@@ -193,7 +192,7 @@ class ViewServer:
         if path in ("/", "/index.html"):
             return _response(HTTPStatus.OK, self._page, "text/html; charset=utf-8")
         if path == "/state":
-            body = json.dumps(self._last_tick).encode()
+            body = self._last_tick.encode()
             return _response(HTTPStatus.OK, body, "application/json")
         return _response(HTTPStatus.NOT_FOUND, b"not found\n", "text/plain")
 

@@ -13,6 +13,7 @@ outcomes so far), ``tick`` (the newest tick), ``outcome`` (an episode ended).
 
 from __future__ import annotations
 
+import json
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ class ViewConfig:
     port: int = 8765  # 0: any free port (tests)
     allow_remote: bool = False  # a non-loopback host shows the flight to the network
     rate_hz: float = 10.0  # messages per wall second
-    history_s: float = 120.0  # of ticks sent to a page that connects late
+    history_s: float = 60.0  # of ticks sent to a page that connects late (its window)
     max_clients: int = 8
     max_buffer_kib: int = 256  # a client this far behind is dropped
 
@@ -175,9 +176,11 @@ def outcome_message(rec: EpisodeRecord) -> dict[str, Any]:
             "reason": o.reason}
 
 
-def hello_message(pad_size_m: float, base_square_m: float, tick_hz: float,
-                  history: list[dict[str, Any]], outcomes: list[dict[str, Any]]
-                  ) -> dict[str, Any]:
-    """What a page gets on connect: the pad's geometry, recent ticks, every outcome so far."""
-    return {"type": "hello", "pad_size_m": pad_size_m, "base_square_m": base_square_m,
-            "tick_hz": tick_hz, "history": history, "outcomes": outcomes}
+def hello_text(pad_size_m: float, base_square_m: float, tick_hz: float,
+               history: list[str], outcomes: list[dict[str, Any]]) -> str:
+    """What a page gets on connect: the pad's geometry, recent ticks (already encoded: a
+    late page costs the loop a string join, not a re-encoding), every outcome so far."""
+    head = json.dumps({"type": "hello", "pad_size_m": pad_size_m,
+                       "base_square_m": base_square_m, "tick_hz": tick_hz,
+                       "outcomes": outcomes})
+    return f'{head[:-1]}, "history": [{", ".join(history)}]}}'
