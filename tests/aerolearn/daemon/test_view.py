@@ -2,8 +2,8 @@
 
 One short session (1 demonstration → training → 1 rollout → 1 intervention episode) with
 ``[view] enabled`` on a free port; while it flies, a WebSocket client (``websockets``) and,
-where Node.js is installed, the page's own JavaScript model (``view_client.mjs``, the
-``<script id="model">`` of view.html run by Node's WebSocket) watch it. Afterwards what they
+where Node.js is installed, the page itself (``view_client.mjs``: the page fetched from the
+daemon, both its scripts run in Node with a stand-in DOM) watch it. Afterwards what they
 received is compared with the daemon's record: the Parquet dataset and episodes.jsonl.
 """
 
@@ -213,23 +213,28 @@ def test_page_and_state_are_served_and_the_page_reads_the_sent_fields(
     assert watched.http["nope"][0] == 404
 
 
-@pytest.mark.skipif(NODE is None, reason="needs Node.js (node) to run the page's model")
-def test_page_model_shows_the_recorded_uncertainty_and_authority(watched: Watched) -> None:
-    """The page's own JavaScript, fed by the live socket: its header shows, message by
-    message, the uncertainty and authority the daemon recorded for that tick."""
+@pytest.mark.skipif(NODE is None, reason="needs Node.js (node) to run the page's scripts")
+def test_page_shows_the_recorded_uncertainty_and_authority(watched: Watched) -> None:
+    """The page's own JavaScript (fetched from the daemon, connected by its own code; a
+    stand-in DOM since no browser runs here): after each message its header shows the
+    uncertainty, authority, LEDs and buzzer the daemon recorded for that tick."""
     lines = watched.node_lines
     assert lines and lines[0] == {"open": True} and lines[-1]["closed"]
-    shown = [ln["readout"] for ln in lines[1:-1] if ln["type"] == "tick"]
-    assert len(shown) == len(watched.ticks)
-    for r in shown:
+    ticks = [ln for ln in lines[1:-1] if ln["type"] == "tick"]
+    assert len(ticks) == len(watched.ticks)
+    for ln in ticks:
+        r, shown = ln["readout"], ln["shown"]
         _, rec_u, rec_src, leds, buzzer = watched.record[(r["episode"], r["frame"])]
-        assert _same_u(r["u"], rec_u) and r["source"] == SOURCE_NAMES[Source(rec_src)]
-        assert r["uText"] == _js_exponential(r["u"])
-        assert (r["leds"], r["buzzer"]) == (leds, buzzer)
+        assert _same_u(r["u"], rec_u)
+        assert shown["uncertainty"] == r["uText"] == _js_exponential(r["u"])
+        assert shown["authority"] == r["source"] == SOURCE_NAMES[Source(rec_src)]
+        assert (shown["leds"], shown["buzzer"]) == (leds, buzzer)
+        assert shown["episode"] == str(r["episode"])
     segments = lines[-1]["segments"]
     changes = [tuple(a) for t in watched.ticks for a in t["auth"]]
     assert [(s["t0"], s["src"], s["ep"]) for s in segments] == changes
     assert {o["episode"] for o in lines[-1]["outcomes"]} == set(watched.records)
+    assert lines[-2]["shown"]["outcomes"] == len(watched.records)  # rows in the table
 
 
 def test_a_page_opened_late_gets_the_history_and_every_outcome(watched: Watched) -> None:
