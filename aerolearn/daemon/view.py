@@ -43,6 +43,7 @@ from aerolearn.daemon.view_state import (
 
 if TYPE_CHECKING:
     from aerolearn.daemon.service import Daemon
+    from aerolearn.data.recorder import Recorder
 
 log = logging.getLogger("aerolearn.view")
 OUTCOME_POLL_S = 0.5  # how often stored episodes are looked for (wall s)
@@ -132,7 +133,7 @@ class ViewServer:
         now = asyncio.get_running_loop().time()
         if now >= self._next_poll:
             self._next_poll = now + OUTCOME_POLL_S
-            for msg in self._new_outcomes(daemon):
+            for msg in self.new_outcomes(daemon.recorder):
                 self.broadcast(json.dumps(msg))
         taken = self.slot.take()
         if taken is not None:
@@ -142,13 +143,14 @@ class ViewServer:
             self.broadcast(text)
             self.sent += 1
 
-    def _new_outcomes(self, daemon: Daemon) -> list[dict[str, Any]]:
-        """Outcomes of episodes stored since the last look (recovered ones included)."""
+    def new_outcomes(self, recorder: Recorder) -> list[dict[str, Any]]:
+        """Outcomes of episodes stored since the last look: flown ones (recovered from an
+        earlier run included) and ones never flown (setup failed)."""
+        stored = {**recorder.unflown_records(), **recorder.episode_records()}
         new = []
-        for index, rec in sorted(daemon.recorder.episode_records().items()):
-            if index not in self._outcomes:
-                self._outcomes[index] = outcome_message(rec)
-                new.append(self._outcomes[index])
+        for index in sorted(set(stored) - set(self._outcomes)):
+            self._outcomes[index] = outcome_message(stored[index])
+            new.append(self._outcomes[index])
         return new
 
     def broadcast(self, text: str) -> None:

@@ -132,6 +132,11 @@ class Recorder:
         """Episode index → episodes.jsonl record of every episode stored so far (a copy)."""
         return dict(self._dataset.records)
 
+    def unflown_records(self) -> dict[int, EpisodeRecord]:
+        """Episode index → record of every episode that ended before its first tick (arm
+        refused, start not reached; meta/unflown.jsonl), with its outcome (a copy)."""
+        return dict(self._dataset.unflown)
+
     @property
     def current_episode(self) -> int | None:
         return None if self._ep is None else self._ep[0]

@@ -26,12 +26,14 @@ from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
 from aerolearn.core.errors import ConfigError
-from aerolearn.core.types import Source
+from aerolearn.core.types import EpisodeKind, Source
 from aerolearn.daemon.app import open_daemon
+from aerolearn.daemon.episode import unflown_outcome
 from aerolearn.daemon.settings import AppConfig, load_settings, settings_from_mapping
 from aerolearn.daemon.view import ViewServer, page_html
 from aerolearn.daemon.view_state import SOURCE_NAMES, ViewConfig
 from aerolearn.data.dataset import load_dataset
+from aerolearn.data.recorder import Recorder
 from aerolearn.experiments.session import run_phases, static_protocol
 
 NODE = shutil.which("node")
@@ -282,6 +284,22 @@ async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
         sent = await d.run(session)
         assert d.view is not None and d.view.dropped == 1
     assert sent < 400 and got == [len(payload)] * sent
+
+
+def test_an_episode_never_flown_is_listed_with_its_reason(tmp_path: Path) -> None:
+    """Arm refused: no tick, no data file, but the operator sees the attempt and why."""
+    view = ViewServer(ViewConfig(enabled=True, port=0))
+    try:
+        with Recorder.open(tmp_path, 3) as rec:
+            rec.begin_episode(EpisodeKind.AUTONOMOUS)
+            rec.end_episode(unflown_outcome("setup failed: arm refused", 0.5))
+            assert rec.flush()
+            first = view.new_outcomes(rec)
+            assert view.new_outcomes(rec) == []  # each outcome is sent once
+    finally:
+        view.close()
+    assert [(o["episode"], o["ticks"], o["landed"], o["r_m"], o["reason"]) for o in first] == [
+        (0, 0, False, None, "setup failed: arm refused")]
 
 
 def test_view_refuses_a_remote_host_unless_allowed_and_a_busy_port() -> None:
