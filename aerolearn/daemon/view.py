@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 from websockets.asyncio.server import Server, ServerConnection, broadcast, serve
 from websockets.datastructures import Headers
+from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from aerolearn.core.errors import ConfigError
@@ -85,6 +86,7 @@ class ViewServer:
         self.clients: set[ServerConnection] = set()
         self.dropped = 0  # clients dropped for falling behind
         self.sent = 0  # tick messages sent
+        self.failures = 0  # publishing errors (logged, never raised)
         self._history: deque[str] = deque(  # encoded tick messages
             maxlen=max(1, int(cfg.history_s * cfg.rate_hz)))
         self._outcomes: dict[int, dict[str, Any]] = {}
@@ -116,7 +118,7 @@ class ViewServer:
             await self._send_loop(daemon)
         finally:
             self._next_poll = 0.0  # the last tick and outcomes before the pages close
-            self._publish(daemon)
+            self._publish_safely(daemon)
             server.close()
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(2.0):
@@ -126,7 +128,17 @@ class ViewServer:
         gap_s = 1.0 / self.cfg.rate_hz
         while True:
             await asyncio.sleep(gap_s)
+            self._publish_safely(daemon)
+
+    def _publish_safely(self, daemon: Daemon) -> None:
+        """:meth:`_publish`; a failure is logged (the first with its traceback) and counted,
+        never raised: the view watches the flight, it must not be able to end it."""
+        try:
             self._publish(daemon)
+        except Exception:
+            self.failures += 1
+            if self.failures == 1:
+                log.exception("view: publishing failed (the daemon goes on; counted)")
 
     def _publish(self, daemon: Daemon) -> None:
         """Send what is new: stored outcomes (looked for every OUTCOME_POLL_S), the newest tick."""
@@ -181,8 +193,8 @@ class ViewServer:
             self.clients.add(ws)
             async for _ in ws:
                 pass
-        except (TimeoutError, OSError):
-            pass
+        except (TimeoutError, OSError, ConnectionClosed):
+            pass  # gone, dropped or too slow for its hello: nothing to do
         finally:
             self.clients.discard(ws)
 

@@ -88,7 +88,7 @@ class ViewSlot:
 
     def __init__(self, max_changes: int = 4096) -> None:
         self.latest: ViewFrame | None = None
-        self._changes: deque[tuple[float, str, int]] = deque(maxlen=max_changes)
+        self._changes: deque[tuple[float, int, int]] = deque(maxlen=max_changes)
         self._last: tuple[int, int] = (-1, -1)  # (episode, source) of the last offer
         self._taken: ViewFrame | None = None
 
@@ -98,7 +98,7 @@ class ViewSlot:
         key = (s.episode_index, int(s.source))
         if key != self._last:
             self._last = key
-            self._changes.append((s.t_s, SOURCE_NAMES[Source(s.source)], s.episode_index))
+            self._changes.append((s.t_s, key[1], s.episode_index))
         self.latest = frame
 
     @property
@@ -106,7 +106,7 @@ class ViewSlot:
         """A frame offered and not taken yet."""
         return self.latest is not None and self.latest is not self._taken
 
-    def take(self) -> tuple[ViewFrame, list[tuple[float, str, int]]] | None:
+    def take(self) -> tuple[ViewFrame, list[tuple[float, int, int]]] | None:
         """The newest frame and the authority changes since the last take (None: nothing new)."""
         frame = self.latest
         if frame is None or frame is self._taken:
@@ -124,7 +124,7 @@ def num(x: float, digits: int | None = None) -> float | None:
     return round(x, digits) if digits is not None else float(x)
 
 
-def tick_message(frame: ViewFrame, changes: list[tuple[float, str, int]]) -> dict[str, Any]:
+def tick_message(frame: ViewFrame, changes: list[tuple[float, int, int]]) -> dict[str, Any]:
     """The ``tick`` message of ``frame``; ``changes``: authority changes since the last one,
     as ``[t_s, source, episode]`` (one per first tick of a new authority)."""
     s, snap, cue, thr = frame.sample, frame.snap, frame.cue, frame.thresholds
@@ -138,7 +138,7 @@ def tick_message(frame: ViewFrame, changes: list[tuple[float, str, int]]) -> dic
         "thr": {"leds": list(thr.led_thresholds), "buzzer": thr.buzzer_threshold},
         "veh": vehicle_view(snap), "truth": truth_view(s),
         "age": {"veh": num(snap.vehicle_age_s, 3), "pad": num(snap.target_age_s, 3)},
-        "auth": [[t, src, ep] for t, src, ep in changes],
+        "auth": [[t, SOURCE_NAMES[Source(src)], ep] for t, src, ep in changes],
     }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import shutil
 import socket
 import urllib.error
@@ -26,12 +27,13 @@ from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
 from aerolearn.core.errors import ConfigError
-from aerolearn.core.types import EpisodeKind, Source
+from aerolearn.core.types import CueState, EpisodeKind, Sample, Source, StartPose
 from aerolearn.daemon.app import open_daemon
-from aerolearn.daemon.episode import unflown_outcome
+from aerolearn.daemon.episode import EpisodeSpec, unflown_outcome
 from aerolearn.daemon.settings import AppConfig, load_settings, settings_from_mapping
+from aerolearn.daemon.telemetry import Snapshot
 from aerolearn.daemon.view import ViewServer, page_html
-from aerolearn.daemon.view_state import SOURCE_NAMES, ViewConfig
+from aerolearn.daemon.view_state import SOURCE_NAMES, ViewConfig, ViewFrame
 from aerolearn.data.dataset import load_dataset
 from aerolearn.data.recorder import Recorder
 from aerolearn.experiments.session import run_phases, static_protocol
@@ -55,6 +57,12 @@ class Watched:
     @property
     def ticks(self) -> list[dict[str, Any]]:
         return [m for m in self.msgs if m["type"] == "tick"]
+
+
+_SAMPLE = Sample(t_s=0.0, episode_index=0, frame_index=0, kind=EpisodeKind.AUTONOMOUS,
+                 source=Source.POLICY, state=(0.0, 0.0, 0.0), action=(0.0, 0.0, 0.0, 0.0))
+_SNAP = Snapshot(None, None, math.nan, math.inf, math.inf, True, True)
+_SPEC = EpisodeSpec(EpisodeKind.AUTONOMOUS, StartPose(0.0, 0.0, 1.0), seed=0, phase="t")
 
 
 def _cfg() -> AppConfig:
@@ -251,7 +259,8 @@ async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
     tmp_path: Path,
 ) -> None:
     """A page that stops reading (a laptop gone to sleep) is dropped once more than
-    ``max_buffer_kib`` waits for it; the page that reads gets every message."""
+    ``max_buffer_kib`` waits for it; the page that reads gets every message. A frame the
+    view cannot encode is counted, never raised into the daemon."""
     cfg = replace(_cfg(), view=ViewConfig(enabled=True, port=0, max_buffer_kib=64))
     payload = "x" * 128 * 1024
     got: list[int] = []
@@ -278,11 +287,15 @@ async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
                 sent += 1
                 await _until(lambda n=sent: len(got) == n, "the reader keeps up")  # type: ignore[misc]
             task.cancel()
+            # a frame the view cannot encode: counted and logged, the daemon goes on
+            d.view.offer(ViewFrame(replace(_SAMPLE, source=99), _SNAP, "", CueState(),
+                                   d.thresholds, _SPEC, 0.0))
+            await _until(lambda: d.view.failures == 1, "the failure counted")
             return sent
 
     async with open_daemon(cfg, tmp_path) as d:
         sent = await d.run(session)
-        assert d.view is not None and d.view.dropped == 1
+        assert d.view is not None and d.view.dropped == 1 and not d.stopped
     assert sent < 400 and got == [len(payload)] * sent
 
 
