@@ -13,6 +13,8 @@ Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never 
 * ``trainer`` — fine-tunes the policy off the loop (worker process) when asked, validates
   and swaps the new weights in between two ticks;
 * ``session`` — the episode manager driving the whole thing (:mod:`aerolearn.experiments.session`).
+* ``view`` — with ``[view] enabled``: the ground-station web page and its WebSocket
+  (:mod:`aerolearn.daemon.view`); the tick only fills its latest-value slot.
 
 Every episode ends with a recorded outcome whose ``reason`` says how: the link's own end
 (touchdown, crash, the SITL's time limit), ``timeout`` (``[run] max_episode_wall_s`` on
