@@ -14,6 +14,7 @@ import json
 import math
 import shutil
 import socket
+import subprocess
 import urllib.error
 import urllib.request
 from collections.abc import Callable
@@ -38,7 +39,20 @@ from aerolearn.data.dataset import load_dataset
 from aerolearn.data.recorder import Recorder
 from aerolearn.experiments.session import run_phases, static_protocol
 
-NODE = shutil.which("node")
+
+def _node_with_websocket() -> str | None:
+    """``node`` if it is installed and has a WebSocket client (``--experimental-websocket``,
+    or built in), else None."""
+    node = shutil.which("node")
+    if node is None:
+        return None
+    probe = subprocess.run([node, "--experimental-websocket", "-e",
+                            "process.exit(typeof WebSocket === 'function' ? 0 : 1)"],
+                           capture_output=True, timeout=30)
+    return node if probe.returncode == 0 else None
+
+
+NODE = _node_with_websocket()
 CLIENT_JS = Path(__file__).with_name("view_client.mjs")
 
 
@@ -223,7 +237,7 @@ def test_page_and_state_are_served_and_the_page_reads_the_sent_fields(
     assert watched.http["nope"][0] == 404
 
 
-@pytest.mark.skipif(NODE is None, reason="needs Node.js (node) to run the page's scripts")
+@pytest.mark.skipif(NODE is None, reason="needs Node.js with WebSocket to run the page's scripts")
 def test_page_shows_the_recorded_uncertainty_and_authority(watched: Watched) -> None:
     """The page's own JavaScript (fetched from the daemon, connected by its own code; a
     stand-in DOM since no browser runs here): after each message its header shows the
