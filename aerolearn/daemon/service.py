@@ -13,6 +13,8 @@ Tasks (one ``asyncio.TaskGroup``; a failing task stops the daemon loudly, never 
 * ``trainer`` — fine-tunes the policy off the loop (worker process) when asked, validates
   and swaps the new weights in between two ticks;
 * ``session`` — the episode manager driving the whole thing (:mod:`aerolearn.experiments.session`).
+* ``view`` — with ``[view] enabled``: the ground-station web page and its WebSocket
+  (:mod:`aerolearn.daemon.view`); the tick only fills its latest-value slot.
 
 Every episode ends with a recorded outcome whose ``reason`` says how: the link's own end
 (touchdown, crash, the SITL's time limit), ``timeout`` (``[run] max_episode_wall_s`` on
@@ -82,6 +84,7 @@ from aerolearn.daemon.flight import EpisodeFlow
 from aerolearn.daemon.sdnotify import Notifier
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.daemon.telemetry import Intake, Snapshot
+from aerolearn.daemon.view_state import ViewFrame, ViewHook
 from aerolearn.data.recorder import Recorder
 from aerolearn.gamepads import Gamepad
 from aerolearn.learning.policy_runtime import PolicyRuntime, TrainingReport
@@ -149,6 +152,7 @@ class Daemon(EpisodeFlow):
         self.last_decision: Decision | None = None  # the arbiter's, for on_tick observers
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
         self.notifier = Notifier.from_env()  # systemd READY/WATCHDOG (no-op off systemd)
+        self.view: ViewHook | None = None  # the ground-station view ([view], app.py)
 
     # -- lifecycle ------------------------------------------------------------------------
     async def run(self, session: Callable[[Daemon], Awaitable[T]]) -> T | None:
@@ -172,6 +176,8 @@ class Daemon(EpisodeFlow):
                     tg.create_task(self._cue_loop(), name="cues"),
                     tg.create_task(self.policy.run(), name="trainer"),
                 ]
+                if self.view is not None:
+                    workers.append(tg.create_task(self.view.run(self), name="view"))
                 main = tg.create_task(self._session_until_stop(session), name="session")
                 self.notifier.ready(f"link {self.cfg.link_type} up")
                 try:
@@ -373,6 +379,9 @@ class Daemon(EpisodeFlow):
         sample = self._sample(now_s, ep, x, cmd, decision, est)
         self.recorder.record(sample)
         self._account(ep, decision.source, est)
+        if self.view is not None:  # a latest-value slot: never blocks the tick
+            self.view.offer(ViewFrame(sample, snap, decision.reason, self.cue,
+                                      self.thresholds, ep.spec, self._episode_t0_s))
         if self.on_tick is not None:
             self.on_tick(self, sample)
         self._data_seen = self._data_seen or not snap.land
