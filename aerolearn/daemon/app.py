@@ -109,7 +109,8 @@ async def open_daemon(
     try:
         recorder = Recorder.open(root / "dataset", cfg.features.n_inputs, cfg.journal,
                                  fps=cfg.run.tick_hz, state_names=cfg.features.input_names,
-                                 lockstep=clock.lockstep)
+                                 lockstep=clock.lockstep,
+                                 flight_logs=cfg.run.flight_log_mcap)
     except OSError as exc:
         raise _data_dir_error(cfg, root, exc) from None
     policy = PolicyRuntime(cfg, root / "policies")

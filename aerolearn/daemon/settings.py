@@ -78,6 +78,7 @@ class RunConfig:
     realtime_priority: int = 0  # 1–99: SCHED_FIFO for the event loop (aerolearn.core.realtime)
     cpus: tuple[int, ...] = ()  # pin the daemon to these CPUs (empty: all)
     gc_freeze: bool = True  # freeze the heap at start and between episodes
+    flight_log_mcap: bool = True  # dataset/flightlogs/episode_N.mcap per ended episode
 
     def __post_init__(self) -> None:
         check_range("tick_hz", self.tick_hz, 5.0, 500.0)

@@ -79,6 +79,9 @@ def delete_episode(root: Path, episode: int) -> str:
         (root / "deleted").mkdir(exist_ok=True)
         target = root / "deleted" / files[episode].name
         os.replace(files[episode], target)
+        log = root / "flightlogs" / f"episode_{episode:06d}.mcap"
+        if log.is_file():  # its flight log goes with it
+            os.replace(log, root / "deleted" / log.name)
         writer = DatasetWriter(root, names, fps)
         writer.records = _records(root)
         writer.write_meta()

@@ -38,6 +38,7 @@ from aerolearn.data.dataset import (
 )
 from aerolearn.data.diskio import DiskIO
 from aerolearn.data.faults import register_probe
+from aerolearn.data.flightlog import write_flight_log
 from aerolearn.data.journal import JournalConfig, JournalStatus, JournalWriter
 from aerolearn.data.recovery import Recovery, RecoveryReport
 
@@ -67,17 +68,20 @@ class Recorder:
     def __init__(self, data_dir: str | Path, state_dim: int,
                  journal_cfg: JournalConfig | None = None, *, fps: float = 50.0,
                  state_names: tuple[str, ...] | None = None, io: DiskIO | None = None,
-                 lockstep: bool = False) -> None:
+                 lockstep: bool = False, flight_logs: bool = False) -> None:
         """Recover ``data_dir`` (see the module docstring) and start the writer thread.
 
         ``lockstep``: the clock is simulated, so the tick may wait for a lagging journal
-        writer (see :mod:`aerolearn.data.journal`)."""
+        writer (see :mod:`aerolearn.data.journal`). ``flight_logs``: also write each
+        ended episode's MCAP flight log (:mod:`aerolearn.data.flightlog`)."""
         names = state_names or tuple(f"state_{i}" for i in range(state_dim))
         if len(names) != state_dim:
             raise ValueError(f"{len(names)} state names for state width {state_dim}")
         self.root = Path(data_dir)
         self._cfg = journal_cfg or JournalConfig()
         self._io = io or DiskIO()
+        self._flight_logs = flight_logs
+        self._names = names
         try:
             for sub in ("data", "meta", "journal"):
                 (self.root / sub).mkdir(parents=True, exist_ok=True)
@@ -119,10 +123,10 @@ class Recorder:
     def open(cls, data_dir: str | Path, state_dim: int,
              journal_cfg: JournalConfig | None = None, *, fps: float = 50.0,
              state_names: tuple[str, ...] | None = None, io: DiskIO | None = None,
-             lockstep: bool = False) -> Recorder:
+             lockstep: bool = False, flight_logs: bool = False) -> Recorder:
         """Recover ``data_dir`` and start recording into it (same as the constructor)."""
         return cls(data_dir, state_dim, journal_cfg, fps=fps, state_names=state_names, io=io,
-                   lockstep=lockstep)
+                   lockstep=lockstep, flight_logs=flight_logs)
 
     @property
     def buffer(self) -> ReplayBuffer:
@@ -193,8 +197,20 @@ class Recorder:
                               dataset_from_index=self._next_global)
         self._next_global += len(cols)
         payload = json.dumps({"outcome": outcome_to_json(outcome)}).encode()
-        write = functools.partial(self._dataset.write_episode, cols, record)
+        write = functools.partial(self._finish_episode, cols, record)
         self._journal.end_episode(index, payload, write)
+
+    def _finish_episode(self, cols: SampleColumns, record: EpisodeRecord) -> None:
+        """Dataset-file thread: the Parquet file and meta/ (an error is retried), then the
+        flight log, once, best effort (it is derived from the Parquet file and
+        ``dataset export --mcap`` can write it again, so a failure is only logged)."""
+        self._dataset.write_episode(cols, record)
+        if not (self._flight_logs and len(cols)):
+            return
+        try:
+            write_flight_log(self.root, cols, record, self._names, self._io)
+        except Exception as exc:  # never retry the episode, never kill the thread
+            log.warning("episode %d: flight log not written: %s", record.episode_index, exc)
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Block until what was recorded so far is durable (True) or ``timeout_s`` passes.

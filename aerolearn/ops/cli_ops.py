@@ -1,4 +1,5 @@
-"""The operator's CLI commands: ``service install``, ``dataset export/delete/merge``.
+"""The operator's CLI commands: ``service install``, ``dataset export/delete/merge``
+(export: ``--lerobot`` or ``--mcap``).
 
 cli.py calls :func:`register_service` and :func:`register_dataset_tools` while it builds
 its parser and hands these commands to :func:`dispatch`; the bodies import their modules
@@ -53,9 +54,15 @@ def register_service(sub: Any) -> None:
 
 def register_dataset_tools(ds_sub: Any) -> None:
     """``export``, ``delete`` and ``merge`` on the ``dataset`` subparsers."""
-    ex = ds_sub.add_parser("export", help="export a dataset (--lerobot: LeRobotDataset v3)")
-    ex.add_argument("--lerobot", required=True, metavar="OUT",
-                    help="write a LeRobotDataset v3.0 folder here (must not exist)")
+    ex = ds_sub.add_parser("export", help="export a dataset (--lerobot: LeRobotDataset v3; "
+                           "--mcap: Foxglove flight logs)")
+    fmt = ex.add_mutually_exclusive_group(required=True)
+    fmt.add_argument("--lerobot", metavar="OUT",
+                     help="write a LeRobotDataset v3.0 folder here (must not exist; "
+                     "default: give this or --mcap)")
+    fmt.add_argument("--mcap", metavar="DIR",
+                     help="write one MCAP flight log per episode into DIR (created if missing; "
+                     "default: give this or --lerobot)")
     ex.add_argument("--task", default="land on the pad",
                     help="task text of every episode (default: %(default)s)")
     ex.add_argument("dataset", help="a dataset folder written by the daemon")
@@ -75,6 +82,11 @@ def handles(args: argparse.Namespace) -> bool:
 def dispatch(args: argparse.Namespace) -> int:
     if args.cmd == "service":
         return _service_install(args)
+    if args.ds_cmd == "export" and args.mcap is not None:
+        from aerolearn.data.flightlog import export_flight_logs
+
+        print(export_flight_logs(Path(args.dataset), Path(args.mcap)))
+        return 0
     if args.ds_cmd == "export":
         from aerolearn.data.lerobot_export import export_lerobot
 

@@ -1,0 +1,148 @@
+"""MCAP flight logs (issue 12 item 5): written by the daemon for every ended episode, read
+back with mcap's own reader; ``dataset export --mcap`` writes the same files; off when
+``[run] flight_log_mcap = false``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from aerolearn.cli import main
+from aerolearn.core.types import EpisodeKind, Sample, Source
+from aerolearn.data.dataset import episode_files, read_episode, read_episode_record
+from aerolearn.data.flightlog import FOXGLOVE_SCHEMAS, flight_log_path
+from aerolearn.data.recorder import Recorder
+
+FOXGLOVE_TOPICS = {"/tf": "foxglove.FrameTransform", "/pad/observed": "foxglove.PoseInFrame",
+                   "/vehicle/pose": "foxglove.PoseInFrame", "/pad/pose": "foxglove.PoseInFrame"}
+
+
+def read_log(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, Any]]], dict]:
+    """Topic → schema name, topic → [(log time ns, decoded JSON)], and the episode metadata."""
+    schemas: dict[str, str] = {}
+    msgs: dict[str, list[tuple[int, Any]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert schema is not None and schema.encoding == "jsonschema"
+            assert channel.message_encoding == "json"
+            schemas[channel.topic] = schema.name
+            body = json.loads(schema.data)
+            data = json.loads(message.data)  # strict JSON: NaN would not parse in Foxglove
+            assert set(data) == set(body["properties"]), channel.topic
+            assert message.publish_time == message.log_time
+            msgs.setdefault(channel.topic, []).append((message.log_time, data))
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    return schemas, msgs, meta
+
+
+def test_daemon_writes_a_foxglove_log_per_episode(flown_session: Path) -> None:
+    ds = flown_session / "dataset"
+    files = episode_files(ds)
+    assert sorted(files) == [0, 1, 2]
+    for index, path in files.items():
+        cols = read_episode(path)
+        schemas, msgs, meta = read_log(flight_log_path(ds, index))
+        for topic, name in FOXGLOVE_TOPICS.items():  # the SITL records truth: all four
+            assert schemas[topic] == name
+        assert set(schemas.values()) - set(FOXGLOVE_SCHEMAS) >= {"aerolearn.Command",
+                                                                  "aerolearn.Authority"}
+        want_ns = [round(t * 1e9) for t in cols.t_s.tolist()]
+        assert all(b > a for a, b in zip(want_ns, want_ns[1:], strict=False))
+        for topic, rows in msgs.items():
+            assert [ns for ns, _ in rows] == want_ns, topic  # one per tick, at its time
+        assert json.loads(meta["aerolearn.episode"]["episode_index"]) == index
+        _check_values(cols, msgs)
+
+
+def _check_values(cols: Any, msgs: dict[str, list[tuple[int, Any]]]) -> None:
+    """The messages carry the recorded samples (float32 values exactly)."""
+    src = [Source(s).name for s in cols.source.tolist()]
+    assert [m["source"] for _, m in msgs["/authority"]] == src
+    executed = np.array([[m["action"][k] for k in ("forward_mps", "right_mps", "down_mps",
+                                                   "yaw_rate_rad_s")]
+                         for _, m in msgs["/command"]], dtype=np.float32)
+    np.testing.assert_array_equal(executed, cols.action)
+    veh = np.array([[m["pose"]["position"][k] for k in "xyz"] for _, m in msgs["/vehicle/pose"]],
+                   dtype=np.float32)
+    np.testing.assert_array_equal(veh, cols.truth_vehicle_pos_ned_m)
+    alt = np.array([m["altitude_m"] for _, m in msgs["/altitude"]], dtype=np.float32)
+    np.testing.assert_array_equal(alt, cols.state[:, -1])
+    first_tf = msgs["/tf"][0][1]
+    assert (first_tf["parent_frame_id"], first_tf["child_frame_id"]) == ("world", "ned")
+    q = first_tf["rotation"]
+    assert math.isclose(sum(v * v for v in q.values()), 1.0)
+    sec = [m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] for _, m in msgs["/pad/pose"]]
+    assert sec == [ns for ns, _ in msgs["/pad/pose"]]
+    human = [m["human_action"]["forward_mps"] for _, m in msgs["/command"]]
+    for h, s in zip(human, cols.source.tolist(), strict=True):  # NaN → null
+        assert (h is None) == (s != Source.HUMAN)
+
+
+def test_export_mcap_writes_the_same_files(flown_session: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    ds, out = flown_session / "dataset", tmp_path / "logs"
+    assert main(["dataset", "export", "--mcap", str(out), str(ds)]) == 0
+    assert "3 flight logs" in capsys.readouterr().out
+    for index in episode_files(ds):
+        exported = out / f"episode_{index:06d}.mcap"
+        assert exported.read_bytes() == flight_log_path(ds, index).read_bytes()
+
+
+def _samples(ep: int, n: int, t0: float) -> list[Sample]:
+    """A real-flight episode: no truth (NaN), human ticks first, then policy ticks."""
+    out = []
+    for f in range(n):
+        human = f < n // 2
+        out.append(Sample(t_s=t0 + 0.02 * f, episode_index=ep, frame_index=f,
+                          kind=EpisodeKind.AUTONOMOUS,
+                          source=Source.HUMAN if human else Source.POLICY,
+                          state=(1.0 - 0.01 * f, 0.2, 2.0 - 0.01 * f),
+                          action=(0.1, 0.0, 0.2, 0.0),
+                          human_action=(0.1, 0.0, 0.2, 0.0) if human else (math.nan,) * 4,
+                          uncertainty=0.01 * f, cue_leds=f % 4))
+    return out
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_recorder_flight_logs_switch(tmp_path: Path, enabled: bool) -> None:
+    names = ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    with Recorder(tmp_path, 3, state_names=names, flight_logs=enabled) as rec:
+        for ep, n in ((0, 30), (1, 0), (2, 12)):
+            rec.begin_episode(EpisodeKind.AUTONOMOUS)
+            for s in _samples(ep, n, 10.0 * ep):
+                rec.record(s)
+            rec.end_episode(None)
+        assert rec.flush(10.0)
+    logs = sorted(p.name for p in (tmp_path / "flightlogs").glob("*.mcap")) if enabled else []
+    assert logs == (["episode_000000.mcap", "episode_000002.mcap"] if enabled else [])
+    assert (tmp_path / "flightlogs").exists() == enabled
+    if not enabled:
+        return
+    schemas, msgs, _ = read_log(tmp_path / "flightlogs" / "episode_000002.mcap")
+    assert "/vehicle/pose" not in schemas and "/pad/pose" not in schemas  # no truth
+    assert schemas["/pad/observed"] == "foxglove.PoseInFrame"
+    assert {t: len(m) for t, m in msgs.items()} == dict.fromkeys(schemas, 12)
+    leds = [m["cue_leds"] for _, m in msgs["/cue"]]
+    assert leds == [f % 4 for f in range(12)]
+
+
+def test_dataset_delete_moves_the_flight_log_too(tmp_path: Path) -> None:
+    names = ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    with Recorder(tmp_path, 3, state_names=names, flight_logs=True) as rec:
+        for ep in (0, 1):
+            rec.begin_episode(EpisodeKind.AUTONOMOUS)
+            for s in _samples(ep, 8, 10.0 * ep):
+                rec.record(s)
+            rec.end_episode(None)
+    assert main(["dataset", "delete", str(tmp_path), "1"]) == 0
+    assert not flight_log_path(tmp_path, 1).exists()
+    assert (tmp_path / "deleted" / "episode_000001.mcap").is_file()
+    assert flight_log_path(tmp_path, 0).is_file()
+    assert read_episode_record(episode_files(tmp_path)[0]).length == 8
