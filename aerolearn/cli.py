@@ -80,6 +80,26 @@ def _parser() -> Parser:
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
     plot.add_argument("dir", help="an experiment folder (seed_XXX/ with their datasets)")
 
+    rp = sub.add_parser("replay", help="re-play a recorded episode through a stored policy",
+                        description="Feeds a recorded episode's observations to a policy and "
+                        "prints, per axis, the RMS difference from the recorded command (by "
+                        "authority) and the uncertainty trace.")
+    rp.add_argument("episode", type=int_in(0), help="episode index (see `dataset info`)")
+    rp.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
+    rp.add_argument("--data-dir", default=None,
+                    help="folder with dataset/ and policies/ (default: [run] data_dir)")
+    rp.add_argument("--policy", default=None, metavar="STORE",
+                    help="policy store folder (default: DATA_DIR/policies)")
+    rp.add_argument("--version", type=int_in(1), default=None,
+                    help="policy version (default: the one live in the episode, else the "
+                    "newest good one)")
+    rp.add_argument("--mc-samples", type=int_in(0, 100_000), default=0,
+                    help="MC-dropout passes for the mean and uncertainty; 0 = dropout off, "
+                    "deterministic (default: %(default)s)")
+    rp.add_argument("--plot", default=None, metavar="FILE.png",
+                    help="also draw recorded vs replayed actions and the uncertainty "
+                    "(default: no figure)")
+
     ev = sub.add_parser("evaluate", help="Monte-Carlo evaluation of a policy on the batched SITL")
     ev.add_argument("policies", help="policy store folder (the newest good version flies)")
     ev.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
@@ -187,6 +207,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         from aerolearn.experiments.plots import cmd_plot
 
         return cmd_plot(args.dir)
+    if args.cmd == "replay":
+        from aerolearn.experiments.replay_cmd import cmd_replay
+
+        return cmd_replay(args.episode, args.data_dir, args.config, args.policy, args.version,
+                          args.mc_samples, args.plot)
     if args.cmd == "evaluate":
         from aerolearn.experiments.evaluate import cmd_evaluate
 

@@ -45,6 +45,21 @@ def _nothing(tmp: Path) -> None:
     return None
 
 
+def _one_episode_no_policy(tmp: Path) -> None:
+    """A data dir whose dataset/ holds episode 0 (3 ticks) and which has no policies/."""
+    from aerolearn.core.types import EpisodeKind, Sample, Source
+    from aerolearn.data.buffer import SampleColumns
+    from aerolearn.data.dataset import DatasetWriter, EpisodeMeta, build_record
+
+    names = ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    cols = SampleColumns.from_samples(
+        [Sample(0.02 * f, 0, f, EpisodeKind.DEMONSTRATION, Source.HUMAN, (1.0, 0.0, 2.0),
+                (0.1, 0.0, 0.2, 0.0)) for f in range(3)], 3)
+    DatasetWriter(tmp / "d" / "dataset", names, 50.0).write_episode(
+        cols, build_record(cols, 0, EpisodeKind.DEMONSTRATION, EpisodeMeta(), None,
+                           interrupted=False, dataset_from_index=0))
+
+
 RUN = ["run", "--config", "{tmp}/c.toml", "--data-dir", "{tmp}/run"]
 
 # name: (setup, argv, what stderr must contain — the key or option first)
@@ -138,6 +153,20 @@ CASES: dict[str, tuple[Setup, list[str], tuple[str, ...]]] = {
     "export --mcap from an empty dataset": (_dataset_without_episodes,
                                             ["dataset", "export", "--mcap", "{tmp}/logs",
                                              "{tmp}/empty"], ("{tmp}/empty", "no episodes")),
+    "replay a missing episode": (_one_episode_no_policy,
+                                 ["replay", "7", "--data-dir", "{tmp}/d"],
+                                 ("EPISODE 7", "{tmp}/d/dataset", "episodes: 0..0")),
+    "replay without a policy": (_one_episode_no_policy, ["replay", "0", "--data-dir", "{tmp}/d"],
+                                ("--policy", "{tmp}/d/policies")),
+    "replay a non-dataset": (_nothing, ["replay", "0", "--data-dir", "{tmp}"],
+                             ("--data-dir", "not a dataset folder")),
+    "replay --mc-samples 1": (_one_episode_no_policy,
+                              ["replay", "0", "--data-dir", "{tmp}/d", "--mc-samples", "1"],
+                              ("--mc-samples", "at least 2")),
+    "replay --plot into a missing folder": (_one_episode_no_policy,
+                                            ["replay", "0", "--data-dir", "{tmp}/d", "--plot",
+                                             "{tmp}/no/such/r.png"], ("--plot", "folder")),
+    "replay episode -1": (_nothing, ["replay", "-1"], ("episode", ">= 0")),
     "export --mcap and --lerobot": (_nothing, ["dataset", "export", "--mcap", "{tmp}/a",
                                                "--lerobot", "{tmp}/b", "{tmp}"],
                                     ("--lerobot", "not allowed with", "--mcap")),
