@@ -97,6 +97,8 @@ class Recorder:
             os.close(self._lock_fd)
             raise
         self._next_index = recovery.next_index
+        for index in self.recovery.journals_recovered:  # rebuilt from a journal: no log yet
+            self._flight_log(self._buffer.episode_arrays(index), self._dataset.records[index])
         self._next_global = recovery.next_global
         self._journal = JournalWriter(self.root / "journal", state_dim, self._cfg, self._io,
                                       fps=fps, lockstep=lockstep)
@@ -205,6 +207,9 @@ class Recorder:
         flight log, once, best effort (it is derived from the Parquet file and
         ``dataset export --mcap`` can write it again, so a failure is only logged)."""
         self._dataset.write_episode(cols, record)
+        self._flight_log(cols, record)
+
+    def _flight_log(self, cols: SampleColumns, record: EpisodeRecord) -> None:
         if not (self._flight_logs and len(cols)):
             return
         try:

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from aerolearn.cli import main
 from aerolearn.core.types import EpisodeKind, Sample, Source
 from aerolearn.data.dataset import episode_files, read_episode, read_episode_record
-from aerolearn.data.flightlog import FOXGLOVE_SCHEMAS, flight_log_path
+from aerolearn.data.flightlog import FOLDER, FOXGLOVE_SCHEMAS, flight_log_path
 from aerolearn.data.recorder import Recorder
 
 FOXGLOVE_TOPICS = {"/tf": "foxglove.FrameTransform", "/pad/observed": "foxglove.PoseInFrame",
@@ -146,3 +146,27 @@ def test_dataset_delete_moves_the_flight_log_too(tmp_path: Path) -> None:
     assert (tmp_path / "deleted" / "episode_000001.mcap").is_file()
     assert flight_log_path(tmp_path, 0).is_file()
     assert read_episode_record(episode_files(tmp_path)[0]).length == 8
+
+
+def test_an_episode_rebuilt_from_its_journal_gets_its_log(tmp_path: Path) -> None:
+    """kill -9 mid-episode leaves only the journal; the next open rebuilds the episode and
+    writes its flight log (interrupted: the ticks the journal kept)."""
+    from aerolearn.data.journal import journal_path
+
+    names = ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    with Recorder(tmp_path, 3, state_names=names, flight_logs=True) as rec:
+        rec.begin_episode(EpisodeKind.AUTONOMOUS)
+        for s in _samples(0, 20, 0.0):
+            rec.record(s)
+        assert rec.flush()
+        journal = journal_path(tmp_path / "journal", 0)
+        data = journal.read_bytes()  # as kill -9 would leave it
+    journal.write_bytes(data)
+    for leftover in ((tmp_path / "data").glob("*.parquet"), (tmp_path / FOLDER).glob("*")):
+        for p in leftover:  # close() wrote them; kill -9 would not
+            p.unlink()
+    with Recorder(tmp_path, 3, state_names=names, flight_logs=True) as rec:
+        assert rec.recovery.journals_recovered == (0,)
+    _, msgs, meta = read_log(flight_log_path(tmp_path, 0))
+    assert json.loads(meta["aerolearn.episode"]["interrupted"]) is True
+    assert {len(m) for m in msgs.values()} == {20}
