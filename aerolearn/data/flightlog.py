@@ -15,9 +15,11 @@ Messages are JSON; the geometry channels use Foxglove's well-known schema names,
     /pad/pose        foxglove.PoseInFrame     truth pad position in ``ned`` (SITL only)
     /command, /policy, /authority, /cue, /altitude, /state    aerolearn.* (see _PLAIN)
 
-A truth channel is left out of an episode that has no finite truth (a real flight); NaN
-values elsewhere are JSON ``null``. A new Sample column joins a log by naming it in one
-row of :data:`_PLAIN` (its JSON schema follows from the column's dtype and width).
+The vehicle pose is turned by its yaw where the state carries it (``yaw_encoding`` raw or
+sincos), else left unrotated (the dataset records no attitude). A truth channel is left
+out of an episode that has no finite truth (a real flight); NaN values elsewhere are JSON
+``null``. A new Sample column joins a log by naming it in one row of :data:`_PLAIN` (its
+JSON schema follows from the column's dtype and width).
 """
 
 from __future__ import annotations

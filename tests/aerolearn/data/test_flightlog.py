@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from aerolearn.cli import main
 from aerolearn.core.types import EpisodeKind, Sample, Source
-from aerolearn.data.dataset import episode_files, read_episode, read_episode_record
+from aerolearn.data.dataset import EpisodeMeta, episode_files, read_episode, read_episode_record
 from aerolearn.data.flightlog import FOLDER, FOXGLOVE_SCHEMAS, flight_log_path
 from aerolearn.data.recorder import Recorder
 
@@ -170,3 +170,46 @@ def test_an_episode_rebuilt_from_its_journal_gets_its_log(tmp_path: Path) -> Non
     _, msgs, meta = read_log(flight_log_path(tmp_path, 0))
     assert json.loads(meta["aerolearn.episode"]["interrupted"]) is True
     assert {len(m) for m in msgs.values()} == {20}
+
+
+def test_world_to_ned_rotation_maps_the_axes() -> None:
+    """The /tf rotation takes NED axes to Foxglove's ENU world: north → y, east → x,
+    down → -z (the frame Foxglove draws the ned poses in)."""
+    from aerolearn.data.flightlog import _ENU_TO_NED
+
+    q = np.array([_ENU_TO_NED[k] for k in "xyzw"])
+    x, y, z, w = q
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    np.testing.assert_allclose(rot @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(rot @ [0, 1, 0], [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(rot @ [0, 0, 1], [0, 0, -1], atol=1e-12)
+
+
+@pytest.mark.parametrize("names", [("pad_x_forward_m", "pad_y_right_m", "yaw_rad", "altitude_m"),
+                                   ("pad_x_forward_m", "pad_y_right_m", "yaw_sin", "yaw_cos",
+                                    "altitude_m")])
+def test_vehicle_pose_carries_the_recorded_yaw(tmp_path: Path, names: tuple[str, ...]) -> None:
+    from aerolearn.data.buffer import SampleColumns
+    from aerolearn.data.dataset import build_record
+    from aerolearn.data.flightlog import write_flight_log
+
+    yaws = [-3.0, -0.5, 0.0, 1.2, 3.1]
+    samples = []
+    for f, yaw in enumerate(yaws):
+        enc = (yaw,) if "yaw_rad" in names else (math.sin(yaw), math.cos(yaw))
+        samples.append(Sample(t_s=0.02 * f, episode_index=0, frame_index=f,
+                              kind=EpisodeKind.AUTONOMOUS, source=Source.POLICY,
+                              state=(1.0, 0.5, *enc, 2.0), action=(0.0,) * 4,
+                              truth_vehicle_pos_ned_m=(1.0, 2.0, -2.0),
+                              truth_pad_pos_ned_m=(0.0, 0.0, 0.0)))
+    cols = SampleColumns.from_samples(samples, len(names))
+    rec = build_record(cols, 0, EpisodeKind.AUTONOMOUS, EpisodeMeta(), None, interrupted=False,
+                       dataset_from_index=0)
+    _, msgs, _ = read_log(write_flight_log(tmp_path, cols, rec, names))
+    for (_, m), yaw in zip(msgs["/vehicle/pose"], yaws, strict=True):
+        q = m["pose"]["orientation"]
+        got = 2 * math.atan2(q["z"], q["w"])
+        assert abs(math.remainder(got - yaw, 2 * math.pi)) < 1e-5
+    assert [m["altitude_m"] for _, m in msgs["/altitude"]] == [2.0] * 5
