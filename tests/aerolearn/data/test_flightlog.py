@@ -28,7 +28,7 @@ def read_log(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, Any]
     schemas: dict[str, str] = {}
     msgs: dict[str, list[tuple[int, Any]]] = {}
     with path.open("rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             assert schema is not None and schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
@@ -39,6 +39,11 @@ def read_log(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, Any]
             assert message.publish_time == message.log_time
             msgs.setdefault(channel.topic, []).append((message.log_time, data))
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        summary = reader.get_summary()  # the index a viewer seeks with agrees
+        assert summary is not None and summary.statistics is not None
+        counts = {summary.channels[c].topic: n
+                  for c, n in summary.statistics.channel_message_counts.items()}
+        assert counts == {t: len(m) for t, m in msgs.items()}
     return schemas, msgs, meta
 
 
