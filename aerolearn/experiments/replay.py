@@ -20,7 +20,8 @@ single dropout-off pass. Hence two replay modes:
   independent masks: per tick and axis the difference is ~N(0, 2σ²/T), so
   ``|replayed − recorded| ≤ 6 σ √(2/T)`` holds except with negligible probability (the
   report counts the ticks inside that bound; tests assert all are). Measured on the test
-  session (T = 1000): at most 2.7 of those σ√(2/T) units, RMS 0.006 m/s forward.
+  session (T = 1000, 4 mask seeds): at most 3.6 of those σ√(2/T) units, RMS
+  0.004–0.010 m/s forward.
 """
 
 from __future__ import annotations
