@@ -20,6 +20,7 @@ from aerolearn.data.dataset import load_dataset
 from aerolearn.experiments.session import (
     Phase,
     PhaseResult,
+    counters_table,
     moving_protocol,
     print_progress,
     run_phases,
@@ -77,6 +78,9 @@ async def run_session(cfg: AppConfig, fresh: bool = False, *, data_dir_flag: boo
     print()
     print(summary_table(results))
     uncertainty_line(results)
+    print()
+    print(counters_table(results))
+    print(f"daemon: {daemon.counters}")
     print(
         f"\nsession finished in {time.perf_counter() - t0:.1f} s wall; data and policies in {root}"
     )
@@ -95,9 +99,14 @@ async def _sitl_session(d: Daemon, cfg: AppConfig) -> list[PhaseResult]:
             live.clear()
         plain(phase, i, stats)
 
+    def starting(phase: Phase, i: int) -> None:
+        if live is not None:
+            live.set_phase(phase.name, i + 1, len(phase.starts))
+
     if live is not None:
-        d.on_tick = lambda daemon, sample: live.tick(sample, daemon.cue, daemon.phase)
-    results = await run_phases(d, phases, seed=cfg.run.seed, progress=progress)
+        d.on_tick = live.on_tick
+    results = await run_phases(d, phases, seed=cfg.run.seed, progress=progress,
+                               on_start=starting)
     if live is not None:
         live.clear()
     for r in results:

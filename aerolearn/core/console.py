@@ -6,7 +6,9 @@ cannot be rewritten with ``\\r`` and leaves fragments). A log record or any othe
 line erases the live line, is printed whole, and the live line is drawn again under it.
 While a live line is shown, the root logger's stream handlers on the same stream are
 swapped for :class:`ConsoleHandler` (same format and level), so warnings land above the
-status, never through it; :meth:`Console.close` gives them back. On a pipe or a file
+status, never through it — also handlers added after the live line appeared (checked on
+every redraw), and logging's last-resort handler (used when no handler is configured at
+all, and writing to stderr); :meth:`Console.close` gives them back. On a pipe or a file
 there is no live line at all: normal lines only, so logs stay plain.
 
 One instance per stream (:func:`console_for`); a lock makes it safe from any thread
@@ -40,6 +42,7 @@ class Console:
         self._drawn = False
         self._swapped: list[tuple[logging.Handler, ConsoleHandler]] = []
         self._adopted = False
+        self._last_resort: logging.Handler | None = None  # logging.lastResort we replaced
 
     # -- the live line --------------------------------------------------------------------
     def set_live(self, slot: str, text: str) -> None:
@@ -47,18 +50,22 @@ class Console:
         if not self.tty:
             return
         with self._lock:
-            if not self._adopted:
-                self._adopt_logging()
+            self._adopt_logging()
             self._slots[slot] = text
             self._redraw()
+
+    def has_live(self, slot: str) -> bool:
+        """Whether ``slot`` is part of the live line now."""
+        with self._lock:
+            return bool(self._slots.get(slot))
 
     def clear_live(self, slot: str | None = None) -> None:
         """Drop one slot (or all) from the live line."""
         with self._lock:
             if slot is None:
                 self._slots.clear()
-            else:
-                self._slots.pop(slot, None)
+            elif self._slots.pop(slot, None) is None:
+                return  # not shown: nothing to redraw
             if self.tty:
                 self._redraw()
 
@@ -112,6 +119,12 @@ class Console:
     def _adopt_logging(self) -> None:
         self._adopted = True
         root = logging.getLogger()
+        last = logging.lastResort
+        if self._last_resort is None and last is not None and self.stream is sys.stderr \
+                and not isinstance(last, ConsoleHandler):
+            ch = ConsoleHandler(self)
+            ch.setLevel(last.level)
+            self._last_resort, logging.lastResort = last, ch
         for h in list(root.handlers):
             if isinstance(h, logging.StreamHandler) and not isinstance(h, ConsoleHandler) \
                     and getattr(h, "stream", None) is self.stream \
@@ -131,6 +144,8 @@ class Console:
             root.removeHandler(ch)
             root.addHandler(old)
         self._swapped.clear()
+        if self._last_resort is not None:
+            logging.lastResort, self._last_resort = self._last_resort, None
         self._adopted = False
 
 

@@ -21,6 +21,49 @@ class Source(enum.IntEnum):
     FAILSAFE = 3
 
 
+class HoldReason(enum.IntEnum):
+    """Why a tick's executed command is a hold the daemon chose (NONE: it is not).
+
+    One value per place that holds (:func:`aerolearn.daemon.arbiter.arbitrate` and the
+    envelope's non-finite guard); recorded per tick so a HOLD can always be explained.
+    """
+
+    NONE = 0
+    STALE_TELEMETRY = 1  # vehicle telemetry older than [telemetry] stale_s, or never received
+    STALE_PAD = 2  # the pad estimate is (the vehicle telemetry is fresh)
+    DEADLINE_MISS = 3  # inference missed its deadline and the one reuse is spent
+    GAMEPAD_LOST = 4  # gamepad disconnected or its reading older than pad_stale_s
+    AWAIT_TRIGGER = 5  # gamepad back after a loss: held until the trigger is pulled
+    DEMO_TRIGGER_RELEASED = 6  # demonstration with demo_requires_trigger, trigger released
+    NO_COMMAND = 7  # no policy/baseline command without a deadline miss (no policy yet)
+    ENVELOPE_NONFINITE = 8  # the envelope replaced a NaN/inf command by a hold
+    UNRECORDED = 9  # read from a dataset written before reasons were recorded (a hold)
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+class EnvelopeClamp(enum.IntFlag):
+    """Which limits of the safety envelope changed a command (a bitmask per tick)."""
+
+    NONE = 0
+    HORIZONTAL_SPEED = 1
+    GEOFENCE = 2
+    CLIMB = 4
+    DESCENT = 8
+    YAW_RATE = 16
+    NON_FINITE = 32
+
+
+class Authority(enum.IntEnum):
+    """Who is allowed to fly (the arbiter's state; see :mod:`aerolearn.daemon.arbiter`)."""
+
+    HUMAN = 0
+    AUTO = 1
+    LOCKOUT = 2
+
+
 class EpisodeKind(enum.IntEnum):
     """What an episode is for; decides how its human samples are tagged."""
 
@@ -153,6 +196,16 @@ class Sample:
     policy_version: int = -1
     truth_vehicle_pos_ned_m: tuple[float, float, float] = NAN3
     truth_pad_pos_ned_m: tuple[float, float, float] = NAN3
+    # Why (dataset format 2; defaults = "not recorded" for older data):
+    hold_reason: HoldReason = HoldReason.NONE
+    envelope_clamp_mask: int = 0  # EnvelopeClamp bits
+    deadline_missed: bool = False  # inference missed its deadline this tick
+    telemetry_age_s: float = math.nan  # age of the newest vehicle telemetry (inf: none yet)
+    pad_obs_age_s: float = math.nan  # age of the newest pad estimate (inf: none yet)
+    gamepad_connected: bool = False
+    gamepad_trigger: bool = False
+    gamepad_age_s: float = math.nan  # age of the gamepad reading (inf: no reading)
+    authority: int = -1  # Authority value; -1 not recorded
 
     @property
     def is_human(self) -> bool:

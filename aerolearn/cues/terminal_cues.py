@@ -7,7 +7,9 @@ times a second; on anything else (a log file, a pipe) a plain line is printed ev
 TTY rate), so logs stay readable. ASCII only, so any console encoding works.
 
 The bar's full scale is the largest finite uncertainty seen so far (the sink is not told
-the thresholds), so the bar reads "relative to the worst yet".
+the thresholds), so the bar reads "relative to the worst yet". While the session's status
+line (:mod:`aerolearn.daemon.status`) is on the console it shows the cue itself, on the
+calibrated scale, and this sink leaves its slot empty: one bar on screen, not two.
 """
 
 from __future__ import annotations
@@ -72,7 +74,11 @@ class TerminalCueSink:
 
     def _emit(self, text: str) -> None:
         if self._tty:  # the live line belongs to the console: one writer, logs above it
-            console_for(self._stream).set_live("cues", text)
+            con = console_for(self._stream)
+            if con.has_live("status"):  # the status line shows the cue already
+                con.clear_live("cues")
+            else:
+                con.set_live("cues", text)
             return
         self._stream.write(text + "\n")
         self._stream.flush()

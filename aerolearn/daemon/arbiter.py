@@ -30,25 +30,31 @@ Under AUTO authority:
   flying on stale telemetry (they fly by sight), with the alert on and nothing recorded;
 - no policy/baseline command this tick (inference missed its deadline) → the last
   command again for at most ``max_reused_ticks`` ticks, then HOLD + alert; counted.
+
+Every HOLD names its :class:`~aerolearn.core.types.HoldReason` in ``Decision.hold_reason``
+(gamepad lost / awaiting the trigger, demonstration trigger released, stale telemetry or
+stale pad estimate, deadline miss, no command), chosen here where the hold is chosen.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field, replace
 
 from aerolearn.core.config import check_range
-from aerolearn.core.types import HOLD, EpisodeKind, GamepadState, Source, VelocityCommand
+from aerolearn.core.types import (
+    HOLD,
+    Authority,
+    EpisodeKind,
+    GamepadState,
+    HoldReason,
+    Source,
+    VelocityCommand,
+)
 from aerolearn.gamepads.mapping import StickShape, sticks_to_command
 
-
-class Authority(enum.IntEnum):
-    """Who is allowed to fly."""
-
-    HUMAN = 0
-    AUTO = 1
-    LOCKOUT = 2
+__all__ = ["ArbiterConfig", "ArbiterInputs", "ArbiterState", "Authority", "Decision",
+           "HoldReason", "arbitrate", "pad_live"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,7 +80,10 @@ class ArbiterInputs:
 
     ``pad`` None = no gamepad reading. ``auto_cmd`` None = the policy/baseline produced no
     command in time. ``telemetry_stale`` / ``telemetry_land`` are
-    ``Snapshot.stale`` / ``Snapshot.land`` of :mod:`aerolearn.daemon.telemetry`.
+    ``Snapshot.stale`` / ``Snapshot.land`` of :mod:`aerolearn.daemon.telemetry`;
+    ``stale_reason`` says which data is stale (``Snapshot.stale_reason``).
+    ``deadline_missed``: ``auto_cmd`` is None because inference missed its deadline (else
+    there was nothing to ask, e.g. no policy yet).
     """
 
     now_s: float
@@ -83,6 +92,8 @@ class ArbiterInputs:
     auto_cmd: VelocityCommand | None
     telemetry_stale: bool = False
     telemetry_land: bool = False
+    stale_reason: HoldReason = HoldReason.STALE_TELEMETRY
+    deadline_missed: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +128,7 @@ class Decision:
     ``human_action`` is the operator's command when the human flies, else None.
     ``record_as_human``: add this tick to the training data as a human sample.
     ``alert``: cue loudly. ``request_land``: ask the flight stack to hold/land.
+    ``hold_reason``: why this tick holds (NONE unless ``source`` is FAILSAFE).
     """
 
     source: Source
@@ -127,6 +139,7 @@ class Decision:
     reason: str
     request_land: bool = False
     authority: Authority = Authority.AUTO
+    hold_reason: HoldReason = HoldReason.NONE
 
 
 def pad_live(pad: GamepadState | None, now_s: float, stale_s: float) -> bool:
@@ -164,18 +177,21 @@ def _human(pad: GamepadState, inputs: ArbiterInputs, cfg: ArbiterConfig) -> Deci
                     authority=Authority.HUMAN)
 
 
-def _hold(reason: str, alert: bool, land: bool, authority: Authority) -> Decision:
-    return Decision(Source.FAILSAFE, HOLD, None, False, alert, reason, land, authority)
+def _hold(reason: str, alert: bool, land: bool, authority: Authority,
+          why: HoldReason) -> Decision:
+    return Decision(Source.FAILSAFE, HOLD, None, False, alert, reason, land, authority, why)
 
 
 def _auto(state: ArbiterState, inputs: ArbiterInputs,
           cfg: ArbiterConfig) -> tuple[ArbiterState, Decision]:
     land = inputs.telemetry_land
     if inputs.kind == EpisodeKind.DEMONSTRATION:
-        return state, _hold("demonstration: trigger released", False, land, Authority.AUTO)
+        return state, _hold("demonstration: trigger released", False, land, Authority.AUTO,
+                            HoldReason.DEMO_TRIGGER_RELEASED)
     if inputs.telemetry_stale:
         why = "telemetry stale: land/hold requested" if land else "telemetry stale: hold"
-        return replace(state, last_auto_cmd=None), _hold(why, True, land, Authority.AUTO)
+        return replace(state, last_auto_cmd=None), _hold(why, True, land, Authority.AUTO,
+                                                         inputs.stale_reason)
     src = Source.BASELINE if inputs.kind == EpisodeKind.BASELINE else Source.POLICY
     cmd = inputs.auto_cmd
     if cmd is not None:
@@ -188,7 +204,11 @@ def _auto(state: ArbiterState, inputs: ArbiterInputs,
         state = replace(state, reused_ticks=state.reused_ticks + 1)
         return state, Decision(src, last, None, False, False, "deadline missed: last action",
                                False, Authority.AUTO)
-    return state, _hold("deadline missed: hold", True, False, Authority.AUTO)
+    if inputs.deadline_missed:
+        return state, _hold("deadline missed: hold", True, False, Authority.AUTO,
+                            HoldReason.DEADLINE_MISS)
+    return state, _hold("no automatic command: hold", True, False, Authority.AUTO,
+                        HoldReason.NO_COMMAND)
 
 
 def _count(c: ArbiterCounters, prev: Authority, new: Authority, d: Decision,
@@ -216,8 +236,9 @@ def arbitrate(state: ArbiterState, inputs: ArbiterInputs,
     if new == Authority.HUMAN and inputs.pad is not None:
         decision = _human(inputs.pad, inputs, cfg)
     elif new == Authority.LOCKOUT:
+        why = HoldReason.AWAIT_TRIGGER if live else HoldReason.GAMEPAD_LOST
         decision = _hold("gamepad lost: hold until the trigger is pulled", True,
-                         inputs.telemetry_land, Authority.LOCKOUT)
+                         inputs.telemetry_land, Authority.LOCKOUT, why)
     else:
         state, decision = _auto(state, inputs, cfg)
     if new != Authority.AUTO:  # "last action" only ever means the previous tick's policy output

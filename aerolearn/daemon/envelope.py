@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.errors import ConfigError
-from aerolearn.core.types import HOLD, VehicleState, VelocityCommand
+from aerolearn.core.types import HOLD, EnvelopeClamp, VehicleState, VelocityCommand
 
 ENVELOPE_LIMITS: dict[str, tuple[float, str]] = {
     "max_horizontal_mps": (20.0, "m/s; PX4's MPC_XY_VEL_MAX default is 12"),
@@ -87,6 +87,19 @@ class EnvelopeReport:
     clamped: bool
     nan: bool
     reasons: tuple[str, ...] = ()
+
+    @property
+    def mask(self) -> EnvelopeClamp:
+        """The limits that changed the command, as recorded per tick."""
+        m = EnvelopeClamp.NON_FINITE if self.nan else EnvelopeClamp.NONE
+        for r in self.reasons:
+            m |= _CLAMP_BITS.get(r, EnvelopeClamp.NONE)
+        return m
+
+
+_CLAMP_BITS = {"horizontal speed": EnvelopeClamp.HORIZONTAL_SPEED,
+               "geofence": EnvelopeClamp.GEOFENCE, "climb limit": EnvelopeClamp.CLIMB,
+               "descent limit": EnvelopeClamp.DESCENT, "yaw rate": EnvelopeClamp.YAW_RATE}
 
 
 @dataclass(frozen=True, slots=True)

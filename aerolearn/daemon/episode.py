@@ -6,6 +6,7 @@ Pure data and pure functions, so the tick in :mod:`aerolearn.daemon.service` sta
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -15,6 +16,8 @@ from aerolearn.core.types import (
     NAN4,
     CueState,
     EpisodeKind,
+    GamepadState,
+    HoldReason,
     LandingOutcome,
     Sample,
     Source,
@@ -23,9 +26,10 @@ from aerolearn.core.types import (
     VelocityCommand,
 )
 from aerolearn.daemon.arbiter import Decision
-from aerolearn.daemon.envelope import EnvelopeCounters
+from aerolearn.daemon.envelope import EnvelopeCounters, EnvelopeReport
 from aerolearn.daemon.telemetry import Snapshot
 from aerolearn.data.recorder import EpisodeMeta
+from aerolearn.data.why import reasons_text
 from aerolearn.learning.features import FeatureSpec, state_vector
 from aerolearn.learning.uncertainty import Estimate
 from aerolearn.links.mavlink_target import within_range
@@ -41,6 +45,60 @@ class TickCounters:
     inference_misses: int = 0
     missed_ticks: int = 0
     envelope: EnvelopeCounters = field(default_factory=EnvelopeCounters)
+    by_source: dict[Source, int] = field(default_factory=dict)
+    hold_reasons: dict[HoldReason, int] = field(default_factory=dict)
+
+    def count(self, sample: Sample) -> None:
+        """Add one recorded tick's authority and hold reason."""
+        src, why = Source(sample.source), HoldReason(sample.hold_reason)
+        self.by_source[src] = self.by_source.get(src, 0) + 1
+        if why != HoldReason.NONE:
+            self.hold_reasons[why] = self.hold_reasons.get(why, 0) + 1
+
+    def __str__(self) -> str:
+        src = ", ".join(f"{s.name.lower()} {self.by_source.get(s, 0)}" for s in Source)
+        return (f"{self.ticks} ticks ({src}); inference deadline misses "
+                f"{self.inference_misses}, late ticks skipped {self.missed_ticks}, envelope "
+                f"clamps {self.envelope.clamped}, non-finite commands {self.envelope.nan}; "
+                f"hold reasons: {reasons_text(self.hold_reasons)}")
+
+
+@dataclass(frozen=True, slots=True)
+class TickWhy:
+    """Why a tick went as it did: what :func:`make_sample` records beside the command."""
+
+    hold_reason: HoldReason = HoldReason.NONE
+    envelope_clamp_mask: int = 0
+    deadline_missed: bool = False
+    telemetry_age_s: float = math.nan
+    pad_obs_age_s: float = math.nan
+    gamepad_connected: bool = False
+    gamepad_trigger: bool = False
+    gamepad_age_s: float = math.nan
+    authority: int = -1
+
+
+def tick_hold_reason(decision: Decision, report: EnvelopeReport) -> HoldReason:
+    """The arbiter's reason on its holds; the envelope's when it replaced a non-finite
+    command by a hold; else NONE."""
+    if decision.source == Source.FAILSAFE:
+        return decision.hold_reason
+    return HoldReason.ENVELOPE_NONFINITE if report.nan else HoldReason.NONE
+
+
+def tick_why(now_s: float, snap: Snapshot, pad: GamepadState | None, decision: Decision,
+             report: EnvelopeReport, deadline_missed: bool) -> TickWhy:
+    """Everything :class:`TickWhy` holds, from what the tick saw (pure)."""
+    pad_age = now_s - pad.t_s if pad is not None else math.inf
+    return TickWhy(
+        hold_reason=tick_hold_reason(decision, report),
+        envelope_clamp_mask=int(report.mask), deadline_missed=deadline_missed,
+        telemetry_age_s=snap.vehicle_age_s, pad_obs_age_s=snap.target_age_s,
+        gamepad_connected=pad is not None and pad.connected,
+        gamepad_trigger=pad is not None and pad.connected and pad.trigger,
+        gamepad_age_s=pad_age if math.isfinite(pad_age) else math.inf,
+        authority=int(decision.authority),
+    )
 
 
 @dataclass
@@ -92,6 +150,10 @@ class EpisodeStats:
     buzzer_ticks: int = 0
     policy_version: int = -1
     outcome: LandingOutcome | None = None
+    source_ticks: dict[Source, int] = field(default_factory=dict)
+    hold_reasons: dict[HoldReason, int] = field(default_factory=dict)
+    deadline_missed_ticks: int = 0
+    clamped_ticks: int = 0
     _human_prev: bool = False
 
     @property
@@ -99,9 +161,17 @@ class EpisodeStats:
         """Mean MC-dropout uncertainty over the ticks the policy flew."""
         return self.uncertainty_sum / self.uncertainty_n if self.uncertainty_n else math.nan
 
-    def account(self, source: Source, est: Estimate | None, dt_s: float, buzzer: bool) -> None:
+    def account(self, source: Source, est: Estimate | None, dt_s: float, buzzer: bool,
+                why: TickWhy | None = None) -> None:
         """Add one tick: human segments inside autonomous episodes are interventions."""
         self.ticks += 1
+        self.source_ticks[Source(source)] = self.source_ticks.get(Source(source), 0) + 1
+        if why is not None:
+            if why.hold_reason != HoldReason.NONE:
+                r = HoldReason(why.hold_reason)
+                self.hold_reasons[r] = self.hold_reasons.get(r, 0) + 1
+            self.deadline_missed_ticks += why.deadline_missed
+            self.clamped_ticks += why.envelope_clamp_mask != 0
         human = source == Source.HUMAN
         demo = self.spec.kind == EpisodeKind.DEMONSTRATION
         if human:
@@ -119,10 +189,11 @@ class EpisodeStats:
 def make_sample(
     now_s: float, ep: EpisodeStats, state: tuple[float, ...], cmd: VelocityCommand,
     decision: Decision, est: Estimate | None, cue: CueState, version: int,
-    truth: tuple[Vec3, Vec3] | None,
+    truth: tuple[Vec3, Vec3] | None, why: TickWhy | None = None,
 ) -> Sample:
     """The record of one tick (docs/design.md §3); NaN where a value does not exist."""
     veh_m, pad_m = truth if truth is not None else (NAN3, NAN3)
+    w = why if why is not None else TickWhy()
     return Sample(
         t_s=now_s, episode_index=ep.index, frame_index=ep.ticks, kind=ep.spec.kind,
         source=decision.source, state=state, action=cmd.as_tuple(),
@@ -132,6 +203,11 @@ def make_sample(
         uncertainty=est.uncertainty if est is not None else math.nan,
         cue_leds=cue.leds, cue_buzzer=cue.buzzer, policy_version=version,
         truth_vehicle_pos_ned_m=veh_m, truth_pad_pos_ned_m=pad_m,
+        hold_reason=w.hold_reason, envelope_clamp_mask=w.envelope_clamp_mask,
+        deadline_missed=w.deadline_missed, telemetry_age_s=w.telemetry_age_s,
+        pad_obs_age_s=w.pad_obs_age_s, gamepad_connected=w.gamepad_connected,
+        gamepad_trigger=w.gamepad_trigger, gamepad_age_s=w.gamepad_age_s,
+        authority=w.authority,
     )
 
 
@@ -188,8 +264,10 @@ def control_input(snap: Snapshot) -> ControlInput:
                    altitude_m=snap.altitude_est_m)
 
 
-def episode_meta(spec: EpisodeSpec, version: int) -> EpisodeMeta:
-    """What the dataset records about an episode when it begins."""
+def episode_meta(spec: EpisodeSpec, version: int,
+                 wall_start_unix_s: float | None = None) -> EpisodeMeta:
+    """What the dataset records about an episode when it begins (its wall-clock start:
+    now, unless given)."""
     pad = spec.pad
     if pad is None:
         pad_summary = "unknown"
@@ -198,5 +276,6 @@ def episode_meta(spec: EpisodeSpec, version: int) -> EpisodeMeta:
     else:
         pad_summary = f"{pad.motion} {pad.speed_mps:.2f} m/s"
     note = f"phase={spec.phase} controller={spec.controller} seed={spec.seed}"
+    wall = time.time() if wall_start_unix_s is None else wall_start_unix_s
     return EpisodeMeta(start_pose=spec.start, pad_summary=pad_summary, policy_version=version,
-                       note=note)
+                       note=note, wall_start_unix_s=wall)

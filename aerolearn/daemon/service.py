@@ -55,7 +55,6 @@ from aerolearn.core.types import (
     CueState,
     EpisodeKind,
     Sample,
-    Source,
     VelocityCommand,
 )
 from aerolearn.cues import CueSink
@@ -73,10 +72,12 @@ from aerolearn.daemon.episode import (
     EpisodeStats,
     TargetRangeCheck,
     TickCounters,
+    TickWhy,
     control_input,
     estimate_outcome,
     make_sample,
     state_of,
+    tick_why,
 )
 from aerolearn.daemon.flight import EpisodeFlow
 from aerolearn.daemon.sdnotify import Notifier
@@ -216,6 +217,21 @@ class Daemon(EpisodeFlow):
             freeze_heap()
 
     @property
+    def last_snapshot(self) -> Snapshot | None:
+        """What the last tick saw (telemetry, pad estimate, ages); None before one."""
+        return self._last_snapshot
+
+    @property
+    def episode_stats(self) -> EpisodeStats | None:
+        """The running figures of the episode in flight (None between episodes)."""
+        return self._episode
+
+    @property
+    def episode_t0_s(self) -> float:
+        """Daemon-clock start of the current (or last) episode."""
+        return self._episode_t0_s
+
+    @property
     def phase(self) -> str:
         """Phase name of the episode in flight ('' between episodes)."""
         return self._episode.spec.phase if self._episode is not None else ""
@@ -347,8 +363,10 @@ class Daemon(EpisodeFlow):
         # The policy's view is recorded on demonstrations too (once a policy exists).
         wanted = ep.spec.controller == "policy" or ep.spec.kind == EpisodeKind.DEMONSTRATION
         est = None
+        misses = self.counters.inference_misses
         if x is not None and wanted and self.policy.ready:
             est = await self._estimate(x)
+        missed = self.counters.inference_misses != misses
         if ep is not self._episode or self._episode_done.is_set():
             return  # the episode ended while inference ran: this tick belongs to nobody
         auto_cmd = self._autonomous_command(ep.spec, snap, est)
@@ -362,6 +380,8 @@ class Daemon(EpisodeFlow):
                 auto_cmd=auto_cmd,
                 telemetry_stale=snap.stale,
                 telemetry_land=snap.land,
+                stale_reason=snap.stale_reason,
+                deadline_missed=missed,
             ),
             self.cfg.arbiter,
         )
@@ -370,9 +390,10 @@ class Daemon(EpisodeFlow):
         self.counters.envelope = self.counters.envelope.add(report)
         self.link.send(cmd)
         self._update_cue(now_s, est, decision.alert)
-        sample = self._sample(now_s, ep, x, cmd, decision, est)
+        why = tick_why(now_s, snap, pad, decision, report, missed)
+        sample = self._sample(now_s, ep, x, cmd, decision, est, why)
         self.recorder.record(sample)
-        self._account(ep, decision.source, est)
+        self._account(ep, sample, est, why)
         if self.on_tick is not None:
             self.on_tick(self, sample)
         self._data_seen = self._data_seen or not snap.land
@@ -468,14 +489,17 @@ class Daemon(EpisodeFlow):
             self.cues.show(self.cue)
 
     def _sample(self, now_s: float, ep: EpisodeStats, x: tuple[float, ...] | None,
-                cmd: VelocityCommand, decision: Decision, est: Estimate | None) -> Sample:
+                cmd: VelocityCommand, decision: Decision, est: Estimate | None,
+                why: TickWhy) -> Sample:
         truth = getattr(self.link, "truth_positions", None)
         return make_sample(now_s, ep, x if x is not None else self._nan_state, cmd, decision,
-                           est, self.cue, self.policy.version, truth() if truth else None)
+                           est, self.cue, self.policy.version, truth() if truth else None, why)
 
-    def _account(self, ep: EpisodeStats, source: Source, est: Estimate | None) -> None:
+    def _account(self, ep: EpisodeStats, sample: Sample, est: Estimate | None,
+                 why: TickWhy) -> None:
         self.counters.ticks += 1
-        ep.account(source, est, self.dt_s, self.cue.buzzer)
+        self.counters.count(sample)
+        ep.account(sample.source, est, self.dt_s, self.cue.buzzer, why)
 
     def _finished(self, snap: Snapshot, now_s: float, ep: EpisodeStats) -> bool:
         done = getattr(self.link, "episode_done", None)

@@ -28,7 +28,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from aerolearn.core.config import check_positive, check_range
-from aerolearn.core.types import TargetState, VehicleState
+from aerolearn.core.types import HoldReason, TargetState, VehicleState
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,6 +199,7 @@ class Snapshot:
     stale: bool
     land: bool
     vz_up_est_mps: float = math.nan
+    stale_reason: HoldReason = HoldReason.NONE  # which data is stale (NONE: none is)
 
 
 class Intake:
@@ -246,9 +247,12 @@ class Intake:
         v_age = now_s - v.t_s if v is not None else math.inf
         t_age = now_s - t.t_s if t is not None else math.inf
         stale, land = self.staleness.flags(v_age)
+        why = HoldReason.STALE_TELEMETRY if stale else HoldReason.NONE
         if self.cfg.require_target:
             t_stale, t_land = self.staleness.flags(t_age)
+            if t_stale and not stale:
+                why = HoldReason.STALE_PAD
             stale, land = stale or t_stale, land or t_land
         accel = v.accel_up_mps2 if v is not None else 0.0
         alt = self.altitude.extrapolate(v_age, accel) if v is not None else math.nan
-        return Snapshot(v, t, alt, v_age, t_age, stale, land, self.altitude.vz_up_mps)
+        return Snapshot(v, t, alt, v_age, t_age, stale, land, self.altitude.vz_up_mps, why)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerolearn.core.types import EpisodeKind, Sample, Source
+from aerolearn.core.types import EpisodeKind, HoldReason, Sample, Source
 
 CHUNK_ROWS = 4096
 ACTION_DIM = 4
@@ -47,7 +47,20 @@ _SPECS: dict[str, tuple[type, int]] = {
     "policy_version": (np.int32, 0),
     "truth_vehicle_pos_ned_m": (np.float32, TRUTH_DIM),
     "truth_pad_pos_ned_m": (np.float32, TRUTH_DIM),
+    "hold_reason": (np.int8, 0),
+    "envelope_clamp_mask": (np.uint8, 0),
+    "deadline_missed": (np.bool_, 0),
+    "telemetry_age_s": (np.float32, 0),
+    "pad_obs_age_s": (np.float32, 0),
+    "gamepad_connected": (np.bool_, 0),
+    "gamepad_trigger": (np.bool_, 0),
+    "gamepad_age_s": (np.float32, 0),
+    "authority": (np.int8, 0),
 }
+WHY_FIELDS = ("hold_reason", "envelope_clamp_mask", "deadline_missed", "telemetry_age_s",
+              "pad_obs_age_s", "gamepad_connected", "gamepad_trigger", "gamepad_age_s",
+              "authority")
+"""The per-tick "why" fields (dataset format 2); absent from older files."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +87,15 @@ class SampleColumns:
     policy_version: np.ndarray
     truth_vehicle_pos_ned_m: np.ndarray
     truth_pad_pos_ned_m: np.ndarray
+    hold_reason: np.ndarray
+    envelope_clamp_mask: np.ndarray
+    deadline_missed: np.ndarray
+    telemetry_age_s: np.ndarray
+    pad_obs_age_s: np.ndarray
+    gamepad_connected: np.ndarray
+    gamepad_trigger: np.ndarray
+    gamepad_age_s: np.ndarray
+    authority: np.ndarray
 
     @staticmethod
     def empty(n: int, state_dim: int) -> SampleColumns:
@@ -134,6 +156,15 @@ class SampleColumns:
             self.policy_version[i] = s.policy_version
             self.truth_vehicle_pos_ned_m[i] = s.truth_vehicle_pos_ned_m
             self.truth_pad_pos_ned_m[i] = s.truth_pad_pos_ned_m
+            self.hold_reason[i] = s.hold_reason
+            self.envelope_clamp_mask[i] = s.envelope_clamp_mask
+            self.deadline_missed[i] = s.deadline_missed
+            self.telemetry_age_s[i] = s.telemetry_age_s
+            self.pad_obs_age_s[i] = s.pad_obs_age_s
+            self.gamepad_connected[i] = s.gamepad_connected
+            self.gamepad_trigger[i] = s.gamepad_trigger
+            self.gamepad_age_s[i] = s.gamepad_age_s
+            self.authority[i] = s.authority
 
     def copy_rows_into(self, dst: SampleColumns, src_rows: slice, dst_start: int) -> None:
         """Copy ``self[src_rows]`` into ``dst`` starting at row ``dst_start``."""
@@ -164,6 +195,15 @@ class SampleColumns:
                     policy_version=c["policy_version"][i],
                     truth_vehicle_pos_ned_m=tuple(c["truth_vehicle_pos_ned_m"][i]),
                     truth_pad_pos_ned_m=tuple(c["truth_pad_pos_ned_m"][i]),
+                    hold_reason=HoldReason(c["hold_reason"][i]),
+                    envelope_clamp_mask=c["envelope_clamp_mask"][i],
+                    deadline_missed=c["deadline_missed"][i],
+                    telemetry_age_s=c["telemetry_age_s"][i],
+                    pad_obs_age_s=c["pad_obs_age_s"][i],
+                    gamepad_connected=c["gamepad_connected"][i],
+                    gamepad_trigger=c["gamepad_trigger"][i],
+                    gamepad_age_s=c["gamepad_age_s"][i],
+                    authority=c["authority"][i],
                 )
             )
         return out

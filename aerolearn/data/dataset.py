@@ -48,8 +48,9 @@ from aerolearn.core.types import EpisodeKind, LandingOutcome, Source, StartPose
 from aerolearn.data.buffer import ACTION_DIM, TRUTH_DIM, SampleColumns
 from aerolearn.data.diskio import DiskIO, write_all
 from aerolearn.data.faults import fault_point
+from aerolearn.data.why import WHY_COLUMNS, WhySummary, fill_unrecorded, why_features
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the per-tick why columns (aerolearn.data.why); 1 reads with defaults
 META_KEY = b"aerolearn.episode"
 ACTION_NAMES = ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
 _VEL_UNITS = ("m/s", "m/s", "m/s", "rad/s")
@@ -76,6 +77,8 @@ _COLUMNS: tuple[tuple[str, str | None, pa.DataType, int], ...] = (
     ("truth.vehicle_pos_ned_m", "truth_vehicle_pos_ned_m", pa.float32(), TRUTH_DIM),
     ("truth.pad_pos_ned_m", "truth_pad_pos_ned_m", pa.float32(), TRUTH_DIM),
 )
+_V1_COLUMNS = tuple(c[0] for c in _COLUMNS)  # every file has these
+_COLUMNS += tuple((name, f, typ, 0) for name, f, typ in WHY_COLUMNS)
 COLUMN_NAMES = tuple(c[0] for c in _COLUMNS)
 
 
@@ -93,6 +96,7 @@ class EpisodeMeta:
     pad_summary: str = ""  # e.g. "static" or "moving 0.25 m/s"
     policy_version: int = -1
     note: str = ""
+    wall_start_unix_s: float = math.nan  # wall clock (time.time()) when it began
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,6 +114,7 @@ class EpisodeRecord:
     outcome: LandingOutcome | None
     interrupted: bool  # recovered from a journal: the episode did not end normally
     sha256: str = ""  # of the finished Parquet file ("" inside the file itself)
+    why: WhySummary | None = None  # None: written before format 2
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -125,6 +130,7 @@ class EpisodeRecord:
             **meta_to_json(self.meta),
             "outcome": outcome_to_json(self.outcome),
             "sha256": self.sha256 or None,
+            "why": None if self.why is None else self.why.to_json(),
         }
 
     @staticmethod
@@ -136,20 +142,21 @@ class EpisodeRecord:
             (counts[0], counts[1], counts[2], counts[3]),
             _float(d["t_start_s"]), _float(d["t_end_s"]), int(d["dataset_from_index"]),
             meta_from_json(d), outcome_from_json(d["outcome"]), bool(d["interrupted"]),
-            str(d.get("sha256") or ""),
+            str(d.get("sha256") or ""), WhySummary.from_json(d.get("why")),
         )
 
 
 def meta_to_json(m: EpisodeMeta) -> dict[str, Any]:
     pose = None if m.start_pose is None else _dc_json(m.start_pose)
     return {"start_pose": pose, "pad": m.pad_summary, "policy_version": m.policy_version,
-            "note": m.note}
+            "note": m.note, "wall_start_unix_s": _num(m.wall_start_unix_s)}
 
 
 def meta_from_json(d: Mapping[str, Any]) -> EpisodeMeta:
     pose = d["start_pose"]
     return EpisodeMeta(None if pose is None else _dc_from(StartPose, pose), str(d["pad"]),
-                       int(d["policy_version"]), str(d["note"]))
+                       int(d["policy_version"]), str(d["note"]),
+                       _float(d.get("wall_start_unix_s")))
 
 
 def outcome_to_json(o: LandingOutcome | None) -> dict[str, Any] | None:
@@ -170,7 +177,8 @@ def build_record(columns: SampleColumns, episode_index: int, kind: EpisodeKind,
     t1 = float(columns.t_s[-1]) if n else math.nan
     c = tuple(int(x) for x in counts[: len(Source)])
     return EpisodeRecord(episode_index, kind, n, (c[0], c[1], c[2], c[3]), t0, t1,
-                         dataset_from_index, meta, outcome, interrupted)
+                         dataset_from_index, meta, outcome, interrupted,
+                         why=WhySummary.of(columns))
 
 
 def _num(x: float) -> float | None:
@@ -215,14 +223,18 @@ def episode_table(columns: SampleColumns, record: EpisodeRecord) -> pa.Table:
 
 
 def columns_from_table(table: pa.Table, where: str) -> SampleColumns:
-    """Back from an Arrow table to columns; JournalError names a missing/bad column."""
-    missing = [c for c in COLUMN_NAMES if c not in table.column_names]
-    if missing:
-        raise JournalError(f"{where}: missing columns {missing}")
+    """Back from an Arrow table to columns; JournalError names a missing/bad column.
+
+    A file without the why columns (format 1) reads with "not recorded" values
+    (:func:`aerolearn.data.why.fill_unrecorded`); one with only some of them is refused."""
+    missing = [c for c in _V1_COLUMNS if c not in table.column_names]
+    why_missing = [c for c, _f, _t in WHY_COLUMNS if c not in table.column_names]
+    if missing or 0 < len(why_missing) < len(WHY_COLUMNS):
+        raise JournalError(f"{where}: missing columns {missing + why_missing}")
     state_dim = table.schema.field("observation.state").type.list_size
     out = SampleColumns.empty(table.num_rows, state_dim)
     for name, field, _typ, width in _COLUMNS:
-        if field is None:
+        if field is None or name in why_missing:
             continue
         col = table.column(name).combine_chunks()
         dst = getattr(out, field)
@@ -233,6 +245,8 @@ def columns_from_table(table: pa.Table, where: str) -> SampleColumns:
             dst[...] = values.reshape(dst.shape)
         else:
             dst[...] = col.to_numpy(zero_copy_only=False)
+    if why_missing:
+        fill_unrecorded(out)
     return out
 
 
@@ -381,6 +395,7 @@ def info_json(records: Iterable[EpisodeRecord], state_names: tuple[str, ...],
         "timestamp": {"dtype": "float64", **scalar, "units": "s"},
         "index": {"dtype": "int64", **scalar}, "next.done": {"dtype": "bool", **scalar},
         "truth.vehicle_pos_ned_m": ned, "truth.pad_pos_ned_m": ned,
+        **why_features(),
     }
     return {
         "format": "aerolearn-episodes", "format_version": FORMAT_VERSION,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from aerolearn.core.errors import JournalError
-from aerolearn.core.types import EpisodeKind, Source
+from aerolearn.core.types import EnvelopeClamp, EpisodeKind, HoldReason, Source
 from aerolearn.data.dataset import (
     FORMAT_VERSION,
     EpisodeRecord,
@@ -30,6 +31,7 @@ from aerolearn.data.dataset import (
     read_episodes_jsonl,
     read_unflown,
 )
+from aerolearn.data.why import AgeStats, WhySummary, reasons_text
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +59,12 @@ class DatasetInfo:
     unreadable: tuple[str, ...] = ()  # refused episode files: "name: reason" (not counted above)
     discarded_journals: tuple[str, ...] = ()  # journals set aside as *.corrupt (episodes lost)
     unflown: tuple[str, ...] = ()  # episodes that ended before their first tick: "index: why"
+    records: tuple[EpisodeRecord, ...] = ()  # the healthy episodes, in index order
+
+    @property
+    def why_total(self) -> WhySummary:
+        """The why figures of every episode that recorded them, pooled."""
+        return pool_why([r.why for r in self.records if r.why is not None])
 
     def __str__(self) -> str:
         kinds = ", ".join(f"{k.name.lower()} {self.episodes_by_kind[k]}" for k in EpisodeKind)
@@ -75,6 +83,7 @@ class DatasetInfo:
             f"  outcomes: {self.ended_with_outcome} reported, {self.landed} landed, "
             f"{self.on_pad} on the pad, mean radial error {r}",
         ]
+        lines += why_lines(self.records)
         if self.unflown:
             lines.append(f"  not flown: {len(self.unflown)} episodes ended before their first "
                          "tick (meta/unflown.jsonl):")
@@ -135,7 +144,82 @@ def dataset_info(root: str | Path) -> DatasetInfo:
                                         (root / "journal").glob("*.journal.corrupt"))),
         unflown=tuple(f"episode {r.episode_index}: {r.outcome.reason if r.outcome else '?'}"
                       for r in read_unflown(root)),
+        records=tuple(recs),
     )
+
+
+def pool_why(parts: list[WhySummary]) -> WhySummary:
+    """Several episodes' why figures as one (counts summed, ages pooled)."""
+    reasons: dict[HoldReason, int] = {}
+    clamps: dict[EnvelopeClamp, int] = {}
+    for w in parts:
+        for r, n in w.hold_reasons.items():
+            reasons[r] = reasons.get(r, 0) + n
+        for b, n in w.clamps.items():
+            clamps[b] = clamps.get(b, 0) + n
+    return WhySummary(
+        recorded=bool(parts) and all(w.recorded for w in parts), hold_reasons=reasons,
+        clamped_ticks=sum(w.clamped_ticks for w in parts), clamps=clamps,
+        deadline_misses=sum(w.deadline_misses for w in parts),
+        telemetry_age=AgeStats.pooled([w.telemetry_age for w in parts]),
+        pad_obs_age=AgeStats.pooled([w.pad_obs_age for w in parts]),
+        gamepad_disconnected_ticks=sum(w.gamepad_disconnected_ticks for w in parts),
+        trigger_ticks=sum(w.trigger_ticks for w in parts))
+
+
+def _clamps_text(w: WhySummary) -> str:
+    parts = ", ".join(f"{str(b.name).lower()} {n}" for b, n in sorted(w.clamps.items()))
+    return f"{w.clamped_ticks}" + (f" ({parts})" if parts else "")
+
+
+def _ms(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{1000 * x:.1f}"
+
+
+def _age_text(a: AgeStats) -> str:
+    none = f", {a.missing} ticks with none yet" if a.missing else ""
+    return f"{_ms(a.mean_s)}/{_ms(a.max_s)} ms{none}"
+
+
+def wall_text(unix_s: float) -> str:
+    """A unix time as ``2026-12-15 18:03:12 UTC`` (``unknown`` if not recorded)."""
+    if not math.isfinite(unix_s):
+        return "unknown"
+    return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(unix_s))
+
+
+def episode_why_line(r: EpisodeRecord) -> str:
+    """One episode's why figures (``aerolearn dataset info``)."""
+    c = r.source_counts
+    head = (f"    ep {r.episode_index:4d} {r.kind.name.lower():13s} started "
+            f"{wall_text(r.meta.wall_start_unix_s)}, {r.length} ticks (human {c[Source.HUMAN]}, "
+            f"policy {c[Source.POLICY]}, baseline {c[Source.BASELINE]}, "
+            f"hold {c[Source.FAILSAFE]})")
+    w = r.why
+    if w is None or not w.recorded:
+        return f"{head}: why not recorded (written before format 2)"
+    return (f"{head}: holds {reasons_text(w.hold_reasons)}; clamps {_clamps_text(w)}; "
+            f"deadline misses {w.deadline_misses}; telemetry age {_age_text(w.telemetry_age)}, "
+            f"pad age {_age_text(w.pad_obs_age)} (mean/max)")
+
+
+def why_lines(records: tuple[EpisodeRecord, ...]) -> list[str]:
+    """The why section: totals, then one line per episode."""
+    if not records:
+        return []
+    known = [r.why for r in records if r.why is not None and r.why.recorded]
+    old = len(records) - len(known)
+    t = pool_why(known)
+    lines = [f"  hold reasons: {reasons_text(t.hold_reasons)} ({t.hold_ticks} ticks)"]
+    lines.append(f"  envelope clamps: {_clamps_text(t)} ticks; inference deadline misses: "
+                 f"{t.deadline_misses}")
+    lines.append(f"  telemetry age: {_age_text(t.telemetry_age)}; pad estimate age: "
+                 f"{_age_text(t.pad_obs_age)} (mean/max over the ticks that had it)")
+    if old:
+        lines.append(f"  {old} episodes written before format 2: why not recorded "
+                     "(not in the three lines above)")
+    lines.append("  per episode:")
+    return lines + [episode_why_line(r) for r in records]
 
 
 def _checked(files: dict[int, Path], listed: dict[int, EpisodeRecord],

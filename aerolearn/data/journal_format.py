@@ -8,15 +8,21 @@ file per episode, ``journal/episode_{index:06d}.journal`` (:func:`journal_path`)
             u32 meta_len, meta (opaque JSON from the recorder), u32 CRC32 of all before
     sample  "ALS1" f64 t_s u32 episode u32 frame u8 kind u8 source u8 cue_leds u8 buzzer
             i32 policy_version f32 uncertainty 4f action 4f human 4f mean 4f std
-            3f truth vehicle 3f truth pad {state_dim}f state, u32 CRC32 of the record
+            3f truth vehicle 3f truth pad {state_dim}f state,
+            (version 2:) u8 hold_reason u8 clamp_mask u8 deadline_missed u8 gamepad_connected
+            u8 gamepad_trigger i8 authority f32 telemetry_age f32 pad_obs_age f32 gamepad_age,
+            u32 CRC32 of the record
     end     "ALE1" u32 len, payload (opaque JSON: outcome), u32 CRC32   (episode finished)
 
-All little-endian, fixed size per sample (124 + 4·state_dim bytes). A reader stops at the
-first record that is short, has a bad magic or a bad CRC: a torn tail costs only itself.
+All little-endian, fixed size per sample (version 2: 142 + 4·state_dim bytes; version 1,
+still read after an upgrade, 124 + 4·state_dim, its why fields "not recorded"). A reader
+stops at the first record that is short, has a bad magic or a bad CRC: a torn tail costs
+only itself.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import zlib
 from dataclasses import dataclass
@@ -25,9 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from aerolearn.core.errors import JournalError
-from aerolearn.core.types import EpisodeKind, Sample, Source
+from aerolearn.core.types import EpisodeKind, HoldReason, Sample, Source
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 FILE_MAGIC = b"ALJRNL\r\n"
 SAMPLE_MAGIC = b"ALS1"
 END_MAGIC = b"ALE1"
@@ -40,9 +47,11 @@ _END = struct.Struct("<4sI")
 class RecordCodec:
     """Encodes and decodes one sample record for a given state width."""
 
-    def __init__(self, state_dim: int) -> None:
+    def __init__(self, state_dim: int, version: int = FORMAT_VERSION) -> None:
         self.state_dim = state_dim
-        self._body = struct.Struct(f"<4sdIIBBB?if4f4f4f4f3f3f{state_dim}f")
+        self.version = version
+        why = "BB???bfff" if version >= 2 else ""
+        self._body = struct.Struct(f"<4sdIIBBB?if4f4f4f4f3f3f{state_dim}f{why}")
         self.record_size = self._body.size + _U32.size
 
     def encode(self, s: Sample) -> bytes:
@@ -55,11 +64,18 @@ class RecordCodec:
             raise ValueError(f"state has {len(s.state)} values, journal expects {self.state_dim}")
         head = (SAMPLE_MAGIC, s.t_s, s.episode_index, s.frame_index, s.kind, s.source,
                 s.cue_leds, s.cue_buzzer, s.policy_version)
+        v2 = self.version >= 2
+        flags: tuple[int, ...] = (int(s.hold_reason), s.envelope_clamp_mask, s.deadline_missed,
+                                  s.gamepad_connected, s.gamepad_trigger,
+                                  s.authority) if v2 else ()
+        ages: tuple[float, ...] = (s.telemetry_age_s, s.pad_obs_age_s,
+                                   s.gamepad_age_s) if v2 else ()
         try:
-            body = self._body.pack(*head, *floats)
+            body = self._body.pack(*head, *floats, *flags, *ages)
         except OverflowError:
             with np.errstate(over="ignore"):
-                body = self._body.pack(*head, *np.asarray(floats, np.float32).tolist())
+                f32 = np.asarray((*floats, *ages), np.float32).tolist()
+                body = self._body.pack(*head, *f32[: len(floats)], *flags, *f32[len(floats):])
         return body + _U32.pack(zlib.crc32(body))
 
     def decode(self, data: bytes | memoryview, offset: int) -> Sample | None:
@@ -75,23 +91,35 @@ class RecordCodec:
             return None
         f = v[9:]
         d = self.state_dim
-        return Sample(
+        base = Sample(
             t_s=v[1], episode_index=v[2], frame_index=v[3], kind=EpisodeKind(v[4]),
             source=Source(v[5]), cue_leds=v[6], cue_buzzer=v[7], policy_version=v[8],
             uncertainty=f[0], action=f[1:5], human_action=f[5:9], policy_mean=f[9:13],
             policy_std=f[13:17], truth_vehicle_pos_ned_m=f[17:20], truth_pad_pos_ned_m=f[20:23],
             state=tuple(f[23 : 23 + d]),
         )
+        if self.version < 2:
+            return base
+        w = v[9 + 23 + d:]
+        if w[0] not in _REASONS:
+            return None
+        return dataclasses.replace(
+            base, hold_reason=HoldReason(w[0]), envelope_clamp_mask=w[1], deadline_missed=w[2],
+            gamepad_connected=w[3], gamepad_trigger=w[4], authority=w[5], telemetry_age_s=w[6],
+            pad_obs_age_s=w[7], gamepad_age_s=w[8])
 
 
+_REASONS = frozenset(int(r) for r in HoldReason)
 _KINDS = frozenset(int(k) for k in EpisodeKind)
 _SOURCES = frozenset(int(s) for s in Source)
 
 
-def encode_header(episode_index: int, state_dim: int, meta_json: bytes) -> bytes:
-    """File header: magic, version, widths, the episode and the recorder's metadata."""
-    codec = RecordCodec(state_dim)
-    fixed = _HEADER.pack(FILE_MAGIC, FORMAT_VERSION, state_dim, codec.record_size,
+def encode_header(episode_index: int, state_dim: int, meta_json: bytes,
+                  version: int = FORMAT_VERSION) -> bytes:
+    """File header: magic, version, widths, the episode and the recorder's metadata
+    (``version`` 1 only to test that old journals still recover)."""
+    codec = RecordCodec(state_dim, version)
+    fixed = _HEADER.pack(FILE_MAGIC, version, state_dim, codec.record_size,
                          episode_index, len(meta_json))
     body = fixed + meta_json
     return body + _U32.pack(zlib.crc32(body))
@@ -129,8 +157,8 @@ def read_journal(path: str | Path) -> JournalContents:
     hdr = _parse_header(data, p)
     if hdr is None:
         return JournalContents(p, None, None, b"", (), None, bool(data), 0, len(data))
-    episode, state_dim, meta, off = hdr
-    codec = RecordCodec(state_dim)
+    episode, state_dim, meta, off, version = hdr
+    codec = RecordCodec(state_dim, version)
     samples: list[Sample] = []
     end: bytes | None = None
     while off < len(data):
@@ -154,7 +182,7 @@ def recover_journal(path: str | Path) -> list[Sample]:
     return list(read_journal(path).samples)
 
 
-def _parse_header(data: bytes, path: Path) -> tuple[int, int, bytes, int] | None:
+def _parse_header(data: bytes, path: Path) -> tuple[int, int, bytes, int, int] | None:
     if len(data) < _HEADER.size or data[:8] != FILE_MAGIC:
         return None
     _, version, state_dim, rec_size, episode, meta_len = _HEADER.unpack_from(data)
@@ -163,12 +191,12 @@ def _parse_header(data: bytes, path: Path) -> tuple[int, int, bytes, int] | None
         return None
     if zlib.crc32(data[:end]) != _U32.unpack_from(data, end)[0]:
         return None
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise JournalError(f"{path}: journal format version {version}, this aerolearn reads "
-                           f"{FORMAT_VERSION}; file left untouched")
-    if state_dim < 1 or rec_size != RecordCodec(state_dim).record_size:
+                           f"{', '.join(map(str, READABLE_VERSIONS))}; file left untouched")
+    if state_dim < 1 or rec_size != RecordCodec(state_dim, version).record_size:
         return None
-    return episode, state_dim, data[_HEADER.size : end], end + 4
+    return episode, state_dim, data[_HEADER.size : end], end + 4, version
 
 
 def _parse_end(data: bytes, off: int) -> tuple[bytes | None, int]:

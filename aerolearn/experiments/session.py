@@ -25,10 +25,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TextIO
 
-from aerolearn.core.types import EpisodeKind, Source, StartPose
+from aerolearn.core.types import EpisodeKind, HoldReason, Source, StartPose
+from aerolearn.daemon.episode import TickWhy
 from aerolearn.daemon.service import Daemon, EpisodeSpec, EpisodeStats
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.data.dataset import EpisodeRecord
+from aerolearn.data.why import reasons_text
 from aerolearn.learning.uncertainty import Estimate
 from sitl.world.pad import PadConfig
 from sitl.world.starts import StartSets, paper_starts
@@ -120,6 +122,7 @@ def moving_protocol(cfg: AppConfig, starts: StartSets | None = None) -> list[Pha
 
 
 ProgressFn = Callable[[Phase, int, EpisodeStats], None]
+StartFn = Callable[[Phase, int], None]  # (phase, 0-based episode in it), before it is flown
 
 
 def plan_specs(phases: Sequence[Phase], seed: int) -> list[list[EpisodeSpec]]:
@@ -161,21 +164,26 @@ def stats_from_dataset(d: Daemon, spec: EpisodeSpec, record: EpisodeRecord) -> E
                       policy_version=record.meta.policy_version, outcome=record.outcome)
     cols = d.recorder.buffer.episode_arrays(record.episode_index)
     nan4 = (math.nan,) * 4
-    for src, u, buzz in zip(cols.source.tolist(), cols.uncertainty.tolist(),
-                            cols.cue_buzzer.tolist(), strict=True):
+    for src, u, buzz, why, mask, missed in zip(
+            cols.source.tolist(), cols.uncertainty.tolist(), cols.cue_buzzer.tolist(),
+            cols.hold_reason.tolist(), cols.envelope_clamp_mask.tolist(),
+            cols.deadline_missed.tolist(), strict=True):
         est = None if math.isnan(u) else Estimate(nan4, nan4, u, st.policy_version)
-        st.account(Source(src), est, d.dt_s, bool(buzz))
+        tick = TickWhy(hold_reason=HoldReason(why), envelope_clamp_mask=mask,
+                       deadline_missed=bool(missed))
+        st.account(Source(src), est, d.dt_s, bool(buzz), tick)
     return st
 
 
 async def run_phases(
     d: Daemon, phases: Sequence[Phase], *, seed: int, progress: ProgressFn | None = None,
-    resume: bool = True, out: TextIO | None = None,
+    resume: bool = True, out: TextIO | None = None, on_start: StartFn | None = None,
 ) -> list[PhaseResult]:
     """Fly every phase in order; train where a phase asks for it.
 
     With ``resume`` the plan steps already in the dataset are skipped (module docstring),
-    and one line to ``out`` (default stdout) says so."""
+    and one line to ``out`` (default stdout) says so. ``on_start`` is told each episode
+    about to be flown (the status line's phase n/N)."""
     plan = plan_specs(phases, seed)
     flat = [s for p in plan for s in p]
     done = completed_prefix(d.recorder.episode_records(), flat) if resume else []
@@ -201,6 +209,8 @@ async def run_phases(
                 train_at_end = cut_short and i == len(specs) - 1
                 continue
             train_at_end = True
+            if on_start is not None:
+                on_start(phase, i)
             stats = await d.fly_episode(spec)
             res.episodes.append(stats)
             if progress is not None:
@@ -313,6 +323,31 @@ def summary_table(results: Sequence[PhaseResult]) -> str:
             f"{s.mean_r_cm:7.1f} {s.std_r_cm:7.1f} {s.touchdown_mps:5.2f} {s.time_to_land_s:5.1f} "
             f"{s.mean_uncertainty:9.5f} {s.interventions:3d}/{s.intervention_s:4.1f}s"
         )
+    return "\n".join(lines)
+
+
+def counters_table(results: Sequence[PhaseResult]) -> str:
+    """The closing tick counters: per phase, ticks by authority, deadline misses, envelope
+    clamps and the hold reasons (from the recorded ticks, resumed episodes included)."""
+    head = (f"{'phase':>16s} {'ticks':>6s} {'policy':>6s} {'human':>6s} {'base.':>6s} "
+            f"{'hold':>6s} {'misses':>6s} {'clamps':>6s}  hold reasons")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        if not r.episodes:
+            continue
+        src: dict[Source, int] = {}
+        reasons: dict[HoldReason, int] = {}
+        for e in r.episodes:
+            for k, n in e.source_ticks.items():
+                src[k] = src.get(k, 0) + n
+            for h, n in e.hold_reasons.items():
+                reasons[h] = reasons.get(h, 0) + n
+        lines.append(
+            f"{r.phase.name:>16s} {sum(e.ticks for e in r.episodes):6d} "
+            f"{src.get(Source.POLICY, 0):6d} {src.get(Source.HUMAN, 0):6d} "
+            f"{src.get(Source.BASELINE, 0):6d} {src.get(Source.FAILSAFE, 0):6d} "
+            f"{sum(e.deadline_missed_ticks for e in r.episodes):6d} "
+            f"{sum(e.clamped_ticks for e in r.episodes):6d}  {reasons_text(reasons)}")
     return "\n".join(lines)
 
 

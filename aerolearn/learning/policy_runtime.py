@@ -78,6 +78,7 @@ class PolicyRuntime:
         self._requests = asyncio.Queue()
         self._trainings = 0
         self.reports: list[TrainingReport] = []
+        self.training = False  # a training run is in progress (status line)
 
     @property
     def ready(self) -> bool:
@@ -129,11 +130,14 @@ class PolicyRuntime:
         """The daemon's trainer task."""
         while True:
             buffer, epochs, fut = await self._requests.get()
+            self.training = True
             try:
                 report = await self._train(buffer, epochs)
             except Exception as exc:  # never into the daemon: keep the old policy
                 log.error("training failed: %s", exc)
                 report = TrainingReport(False, f"error: {exc}", self.version, epochs, 0, 0.0)
+            finally:
+                self.training = False
             self.reports.append(report)
             if not fut.done():
                 fut.set_result(report)

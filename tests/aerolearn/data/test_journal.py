@@ -58,7 +58,8 @@ def journal_bytes(n: int, end: bool = False) -> bytes:
 
 def test_record_round_trip_and_size() -> None:
     codec = RecordCodec(DIM)
-    assert codec.record_size == 124 + 4 * DIM
+    assert codec.record_size == 142 + 4 * DIM
+    assert RecordCodec(DIM, version=1).record_size == 124 + 4 * DIM
     s = sample(3)
     rec = codec.encode(s)
     assert len(rec) == codec.record_size
@@ -107,13 +108,42 @@ def test_bad_header_yields_nothing_and_new_version_is_refused(tmp_path: Path) ->
     p.write_bytes(bytes(data))
     got = read_journal(p)
     assert got.episode_index is None and got.samples == () and got.torn
-    v2 = bytearray(journal_bytes(2))
-    struct.pack_into("<H", v2, 8, 2)
+    v3 = bytearray(journal_bytes(2))
+    struct.pack_into("<H", v3, 8, 3)
     hdr_end = len(encode_header(7, DIM, b'{"kind": "AUTONOMOUS"}')) - 4
-    struct.pack_into("<I", v2, hdr_end, zlib.crc32(bytes(v2[:hdr_end])))
-    p.write_bytes(bytes(v2))
-    with pytest.raises(JournalError, match="version 2"):
+    struct.pack_into("<I", v3, hdr_end, zlib.crc32(bytes(v3[:hdr_end])))
+    p.write_bytes(bytes(v3))
+    with pytest.raises(JournalError, match="version 3"):
         read_journal(p)
+
+
+def test_version_1_journal_still_recovers_with_why_not_recorded(tmp_path: Path) -> None:
+    """A journal left by the previous format (no why fields) after an upgrade: its ticks
+    come back whole, the why fields at their "not recorded" defaults."""
+    v1 = RecordCodec(DIM, version=1)
+    data = encode_header(7, DIM, b'{"kind": "AUTONOMOUS"}', version=1)
+    data += b"".join(v1.encode(sample(f)) for f in range(3))
+    p = tmp_path / "old.journal"
+    p.write_bytes(data + encode_end(b'{"outcome": null}'))
+    got = read_journal(p)
+    assert not got.torn and got.end_json == b'{"outcome": null}'
+    assert same(list(got.samples), [sample(f) for f in range(3)])
+    assert all(s.authority == -1 and math.isnan(s.telemetry_age_s) for s in got.samples)
+
+
+def test_why_fields_round_trip_through_the_journal() -> None:
+    from aerolearn.core.types import HoldReason
+
+    s = dataclasses.replace(sample(2), hold_reason=HoldReason.STALE_PAD,
+                            envelope_clamp_mask=9, deadline_missed=True,
+                            telemetry_age_s=0.02, pad_obs_age_s=math.inf,
+                            gamepad_connected=True, gamepad_trigger=True, gamepad_age_s=0.5,
+                            authority=2)
+    codec = RecordCodec(DIM)
+    back = codec.decode(codec.encode(s), 0)
+    assert back is not None and same([back], [s])
+    assert back.hold_reason is HoldReason.STALE_PAD and back.pad_obs_age_s == math.inf
+    assert (back.envelope_clamp_mask, back.deadline_missed, back.authority) == (9, True, 2)
 
 
 def test_fsync_schedule_keeps_data_age_under_the_interval() -> None:
