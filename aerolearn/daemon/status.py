@@ -15,6 +15,9 @@ One line, e.g.::
   altitude estimate; link (vehicle telemetry) and pad-estimate age; trainer state;
   this episode's tick counters (policy, human, hold, deadline misses, envelope clamps).
 
+The fields are in order of importance: the console cuts the line at the terminal's width
+(it must never wrap), so a narrow terminal loses the counters first.
+
 On a TTY it is the ``status`` slot of the console's live line (:mod:`aerolearn.core.console`,
 the terminal's one writer: log records are printed above it, never through it), redrawn at
 most ``rate_hz`` times a wall second; while it is shown the terminal cue sink leaves its

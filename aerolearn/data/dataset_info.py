@@ -169,7 +169,7 @@ def pool_why(parts: list[WhySummary]) -> WhySummary:
 
 def _clamps_text(w: WhySummary) -> str:
     parts = ", ".join(f"{str(b.name).lower()} {n}" for b, n in sorted(w.clamps.items()))
-    return f"{w.clamped_ticks}" + (f" ({parts})" if parts else "")
+    return f"{w.clamped_ticks} ticks" + (f" ({parts})" if parts else "")
 
 
 def _ms(x: float) -> str:
@@ -211,7 +211,7 @@ def why_lines(records: tuple[EpisodeRecord, ...]) -> list[str]:
     old = len(records) - len(known)
     t = pool_why(known)
     lines = [f"  hold reasons: {reasons_text(t.hold_reasons)} ({t.hold_ticks} ticks)"]
-    lines.append(f"  envelope clamps: {_clamps_text(t)} ticks; inference deadline misses: "
+    lines.append(f"  envelope clamps: {_clamps_text(t)}; inference deadline misses: "
                  f"{t.deadline_misses}")
     lines.append(f"  telemetry age: {_age_text(t.telemetry_age)}; pad estimate age: "
                  f"{_age_text(t.pad_obs_age)} (mean/max over the ticks that had it)")
