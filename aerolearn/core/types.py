@@ -200,6 +200,8 @@ class Sample:
     hold_reason: HoldReason = HoldReason.NONE
     envelope_clamp_mask: int = 0  # EnvelopeClamp bits
     deadline_missed: bool = False  # inference missed its deadline this tick
+    # Ages at the tick's scheduled time (slightly negative when a late tick sees a sample
+    # stamped after it was due):
     telemetry_age_s: float = math.nan  # age of the newest vehicle telemetry (inf: none yet)
     pad_obs_age_s: float = math.nan  # age of the newest pad estimate (inf: none yet)
     gamepad_connected: bool = False

@@ -24,6 +24,8 @@ from aerolearn.core.console import console_for
 from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
 
+CUE_SLOT = "cues"  # this sink's slot of the console's live line
+
 
 def render_line(cue: CueState, bar_width: int, full_scale: float) -> str:
     """The status text for ``cue`` (pure; no control characters)."""
@@ -76,9 +78,9 @@ class TerminalCueSink:
         if self._tty:  # the live line belongs to the console: one writer, logs above it
             con = console_for(self._stream)
             if con.has_live("status"):  # the status line shows the cue already
-                con.clear_live("cues")
+                con.clear_live(CUE_SLOT)
             else:
-                con.set_live("cues", text)
+                con.set_live(CUE_SLOT, text)
             return
         self._stream.write(text + "\n")
         self._stream.flush()
@@ -106,7 +108,7 @@ class TerminalCueSink:
             off = CueState(n_leds=self._n_leds)
             text = render_line(off, self._cfg.terminal_bar_width, 0.0) + " (cues off)"
             if self._tty:
-                console_for(self._stream).clear_live("cues")
+                console_for(self._stream).clear_live(CUE_SLOT)
                 console_for(self._stream).line(text)
             else:
                 self._emit(text)

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, TextIO
 from aerolearn.core.console import console_for
 from aerolearn.core.types import Authority, CueState, HoldReason, Sample, Source
 from aerolearn.cues.levels import CueThresholds
+from aerolearn.cues.terminal_cues import CUE_SLOT
 
 if TYPE_CHECKING:
     from aerolearn.daemon.service import Daemon
@@ -104,7 +105,7 @@ def _m(x: float) -> str:
 def _ms(x: float) -> str:
     if math.isinf(x):
         return "none"
-    return f"{1000 * x:.0f}ms" if math.isfinite(x) else "--"
+    return f"{round(1000 * x) + 0:d}ms" if math.isfinite(x) else "--"
 
 
 def render_status(v: StatusView) -> str:
@@ -197,6 +198,7 @@ class LiveStatus:
 
     def _show(self, text: str) -> None:
         if self.tty:
+            self.console.clear_live(CUE_SLOT)  # one bar on screen: the terminal sink's goes
             self.console.set_live("status", text)
         else:
             self.console.line(text)

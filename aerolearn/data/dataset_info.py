@@ -173,7 +173,7 @@ def _clamps_text(w: WhySummary) -> str:
 
 
 def _ms(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{1000 * x:.1f}"
+    return "n/a" if not math.isfinite(x) else f"{round(1000 * x, 1) + 0.0:.1f}"  # no "-0.0"
 
 
 def _age_text(a: AgeStats) -> str:

@@ -206,3 +206,25 @@ def test_last_resort_logging_goes_above_the_live_line_too() -> None:
     text, after = res.stdout.splitlines()
     assert screen(ast.literal_eval(text)) == ["no handler configured", "LIVE2"]
     assert after == "_StderrHandler"  # given back on close
+
+
+def test_one_bar_on_screen_with_the_terminal_cue_sink() -> None:
+    from aerolearn.cues import CueConfig
+    from aerolearn.cues.terminal_cues import TerminalCueSink
+
+    tty = TTY()
+    con = console_for(tty)
+    try:
+        sink = TerminalCueSink(CueConfig(type="terminal", terminal_rate_hz=100.0), stream=tty)
+        cue = CueState(leds=2, uncertainty=0.3)
+        sink.show(cue)
+        assert con.live_text().count("LED") == 1  # the sink alone
+        live = LiveStatus(tty, rate_hz=1e9)
+        s = Sample(t_s=0.0, episode_index=0, frame_index=0, kind=EpisodeKind.AUTONOMOUS,
+                   source=Source.POLICY, state=(0.0, 0.0, 1.0), action=(0.0,) * 4)
+        live.tick(s, cue, "rollout")
+        sink.show(replace(cue, leds=3))
+        text = con.live_text()
+        assert text.startswith("rollout ep 0") and text.count("LED") == 1
+    finally:
+        con.close()
