@@ -72,9 +72,9 @@ def uncertainty_bar(u: float, th: CueThresholds | None, width: int = BAR_WIDTH) 
     """``[####|##..|....]`` with full scale = the buzzer threshold, ``|`` at each LED
     threshold and ``>`` past full scale; NaN (no estimate) → ``[ no estimate ]`` (pure)."""
     if th is None or th.buzzer_threshold <= 0.0:
-        return "[" + "?" * width + "]"
+        return "[" + "?" * width + "] "
     if not math.isfinite(u):
-        return "[" + " no estimate".center(width) + "]"
+        return "[" + "no estimate".center(width) + "] "
     full = th.buzzer_threshold
     filled = max(0, min(width, round(width * u / full)))
     cells = ["#" if i < filled else "." for i in range(width)]
@@ -114,7 +114,8 @@ def render_status(v: StatusView) -> str:
     n = f" {v.phase_n}/{v.phase_total}" if v.phase_n and v.phase_total else ""
     t = f"{v.episode_time_s:6.1f}s" if math.isfinite(v.episode_time_s) else "    --"
     leds = "*" * c.leds + "." * max(0, c.n_leds - c.leds)
-    u = f"{c.uncertainty:.1e}" if math.isfinite(c.uncertainty) else "   --  "
+    u_est = s.uncertainty  # this tick's estimate (NaN: none), not the cue's 0 stand-in
+    u = f"{u_est:.1e}" if math.isfinite(u_est) else "   --  "
     buzz = "BUZZ" if c.buzzer else "    "
     alert = " !!" if c.alert else ""
     gp = ""
@@ -122,7 +123,7 @@ def render_status(v: StatusView) -> str:
         gp = " gamepad " + (("TRIG" if s.gamepad_trigger else "ok") if s.gamepad_connected
                             else "LOST")
     return (f"{v.phase or '-'}{n} ep {s.episode_index} t={t} {_who(s)} | "
-            f"unc {u} {uncertainty_bar(c.uncertainty, v.thresholds)} LED {leds} {buzz}{alert} | "
+            f"unc {u} {uncertainty_bar(u_est, v.thresholds)} LED {leds} {buzz}{alert} | "
             f"pad {_m(v.pad_distance_m)} alt {_m(v.altitude_m)} link {_ms(s.telemetry_age_s)} "
             f"padobs {_ms(s.pad_obs_age_s)}{gp} | {v.trainer or '-'} | "
             f"P {v.ticks_policy} H {v.ticks_human} HOLD {v.ticks_hold} miss {v.misses} "

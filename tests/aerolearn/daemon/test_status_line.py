@@ -115,7 +115,7 @@ def test_status_line_shows_every_field_and_logs_go_above_it(
                   r"gamepad ok \| no policy \| P 21 H 0 HOLD 0 miss 0 clamp (\d+)", flying)
     assert m, flying
     assert 0.5 < float(m[1]) < 3.0 and 1.0 < float(m[2]) < 2.0  # ~2.2 m off, 1.5 m up
-    assert "LED ..." in flying and "[" in flying  # no estimate, no policy: LEDs off
+    assert "unc    --   [  no estimate   ]  LED ... " in flying  # no policy: no estimate
     assert " HOLD:gamepad_lost |" in hold and "gamepad LOST" in hold
     assert re.search(r"t=   1\.\ds HOLD:gamepad_lost", hold), hold
     assert "LED *** BUZZ !!" in hold  # the gamepad-lost alert: every LED and the buzzer
@@ -147,6 +147,10 @@ def test_render_names_the_hold_reason() -> None:
                                     trainer="training (v3 live)"))
     assert text.startswith("intervene 1/4 ep 4 t=   1.2s HOLD:stale_pad | ")
     assert "link 20ms padobs none gamepad ok | training (v3 live) |" in text
+    flying = replace(s, source=Source.POLICY, hold_reason=HoldReason.NONE, uncertainty=0.5)
+    text = render_status(StatusView(sample=flying, cue=CueState(leds=2, buzzer=False),
+                                    thresholds=CueThresholds((0.25, 0.5, 0.75), 1.0)))
+    assert " POLICY | unc 5.0e-01 [####|###|...|...]  LED **. " in text
 
 
 def test_not_a_terminal_plain_lines_and_no_per_tick_spam() -> None:
