@@ -7,7 +7,9 @@ times a second; on anything else (a log file, a pipe) a plain line is printed ev
 TTY rate), so logs stay readable. ASCII only, so any console encoding works.
 
 The bar's full scale is the largest finite uncertainty seen so far (the sink is not told
-the thresholds), so the bar reads "relative to the worst yet".
+the thresholds), so the bar reads "relative to the worst yet". While the session's status
+line (:mod:`aerolearn.daemon.status`) is on the console it shows the cue itself, on the
+calibrated scale, and this sink leaves its slot empty: one bar on screen, not two.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from typing import TextIO
 from aerolearn.core.console import console_for
 from aerolearn.core.types import CueState
 from aerolearn.cues import CueConfig
+
+CUE_SLOT = "cues"  # this sink's slot of the console's live line
 
 
 def render_line(cue: CueState, bar_width: int, full_scale: float) -> str:
@@ -72,7 +76,11 @@ class TerminalCueSink:
 
     def _emit(self, text: str) -> None:
         if self._tty:  # the live line belongs to the console: one writer, logs above it
-            console_for(self._stream).set_live("cues", text)
+            con = console_for(self._stream)
+            if con.has_live("status"):  # the status line shows the cue already
+                con.clear_live(CUE_SLOT)
+            else:
+                con.set_live(CUE_SLOT, text)
             return
         self._stream.write(text + "\n")
         self._stream.flush()
@@ -100,7 +108,7 @@ class TerminalCueSink:
             off = CueState(n_leds=self._n_leds)
             text = render_line(off, self._cfg.terminal_bar_width, 0.0) + " (cues off)"
             if self._tty:
-                console_for(self._stream).clear_live("cues")
+                console_for(self._stream).clear_live(CUE_SLOT)
                 console_for(self._stream).line(text)
             else:
                 self._emit(text)
