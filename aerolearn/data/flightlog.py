@@ -13,7 +13,8 @@ Messages are JSON; the geometry channels use Foxglove's well-known schema names,
     /pad/observed    foxglove.PoseInFrame     pad in the ``heading`` frame: the policy input
     /vehicle/pose    foxglove.PoseInFrame     truth vehicle position in ``ned`` (SITL only)
     /pad/pose        foxglove.PoseInFrame     truth pad position in ``ned`` (SITL only)
-    /command, /policy, /authority, /cue, /altitude, /state    aerolearn.* (see _PLAIN)
+    /command, /policy, /authority, /cue, /altitude, /state,
+    /why, /gamepad                                       aerolearn.* (see _PLAIN)
 
 The vehicle pose is turned by its yaw where the state carries it (``yaw_encoding`` raw or
 sincos), else left unrotated (the dataset records no attitude). A truth channel is left
@@ -68,6 +69,10 @@ _PLAIN: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("/cue", "aerolearn.Cue", ("cue_leds", "cue_buzzer")),
     ("/altitude", "aerolearn.Altitude", ("state:altitude_m",)),
     ("/state", "aerolearn.State", ("state",)),
+    ("/why", "aerolearn.Why", ("hold_reason", "envelope_clamp_mask", "deadline_missed",
+                               "telemetry_age_s", "pad_obs_age_s", "authority")),
+    ("/gamepad", "aerolearn.Gamepad", ("gamepad_connected", "gamepad_trigger",
+                                       "gamepad_age_s")),
 )
 
 
