@@ -68,14 +68,18 @@ def _parser() -> Parser:
     sitl.add_argument("what", choices=["demo"], help="the pilot demo (a pygame window)")
 
     exp = sub.add_parser("experiment", help="reproduce the paper in SITL")
-    exp.add_argument("which", choices=["paper", "uncertainty"],
-                     help="the experiment to run (uncertainty: its own options, see --help)")
+    exp.add_argument("which", choices=["paper", "scenarios", "uncertainty"],
+                     help="the experiment to run (scenarios: the paper's training, then a "
+                     "scenario suite; uncertainty: its own options, see --help)")
     exp.add_argument("--seeds", type=int_in(1, 100), default=5,
                      help="number of seeds, 1..100 (seeds 0..N-1; finished ones are kept)")
     exp.add_argument("--out", default="runs/paper", help="output folder")
     exp.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
     exp.add_argument("--quick", action="store_true",
                      help="reduced protocol for tests and smoke runs (default: the full one)")
+    exp.add_argument("--suite", default="default",
+                     help="scenarios: a suite in configs/scenarios/ by name, or a TOML path "
+                     "(default: %(default)s)")
 
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
     plot.add_argument("dir", help="an experiment folder (seed_XXX/ with their datasets)")
@@ -180,6 +184,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         run_demo()
         return 0
     if args.cmd == "experiment":
+        if args.which == "scenarios":
+            from aerolearn.experiments.scenario_run import cmd_scenarios
+
+            return cmd_scenarios(args.config, args.out, args.seeds, args.suite,
+                                 quick=args.quick)
         from aerolearn.experiments.experiment import cmd_experiment
 
         return cmd_experiment(args.config, args.out, args.seeds, quick=args.quick)

@@ -66,14 +66,21 @@ class BatchedSim:
                     ) -> None:
         """Payload change for every vehicle (as :meth:`Simulator.set_payload`)."""
         self._plant = make_plant(self.vehicle, self._h, mass_delta_kg, cg_offset_frd_m,
-                                 self.cfg.ground_effect)
+                                 self.cfg.ground_effect, self.cfg.ground_effect_gain)
 
-    def reset(self, *, seed: int, starts: Sequence[StartPose], pad: PadConfig | None = None
-              ) -> None:
-        """All vehicles in trimmed hover at their starts (nominal payload); n starts."""
+    def reset(self, *, seed: int, starts: Sequence[StartPose], pad: PadConfig | None = None,
+              payload: tuple[float, tuple[float, float, float]] | None = None) -> None:
+        """All vehicles in trimmed hover at their starts; n starts.
+
+        ``payload`` (mass change kg, CG offset FRD m): the vehicle starts settled under it —
+        rotors trimmed for the true mass and the inner loop's vertical integrator holding
+        the extra thrust, as after a while of hovering with it (the CG offset's torque is
+        left to the rate loop). Default: nominal. :meth:`set_payload` after ``reset`` is a
+        payload added at the start instead (the inner loop still expects the nominal mass).
+        """
         if len(starts) != self.n:
             raise ValueError(f"need {self.n} starts, got {len(starts)}")
-        self.set_payload(0.0, (0.0, 0.0, 0.0))
+        self.set_payload(*(payload or (0.0, (0.0, 0.0, 0.0))))
         self._pad_cfg = pad or self.cfg.pad
         self._track = PadTrack(self._pad_cfg)
         self._pad_ne = self._track.state(0.0)
@@ -88,7 +95,8 @@ class BatchedSim:
         self._s: tuple[Any, ...] = tuple(np.array([t[0][i] for t in trims]) for i in range(17))
         self._wc: tuple[Any, ...] = tuple(np.array([t[1][i] for t in trims]) for i in range(4))
         ratio = np.array([t[2] for t in trims])
-        self._hover_id = GRAVITY_MPS2 * (1.0 - 1.0 / ratio)
+        mass_ratio = self._plant.mass_kg / self._gains.mass_kg  # true / the inner loop's
+        self._hover_id = GRAVITY_MPS2 * (1.0 - mass_ratio / ratio)
         z = np.zeros(self.n)
         self._integ = (z, z, self._hover_id, np.array([p.yaw_rad for p in starts], float), z)
         self._att = (*self._s[6:10], self._plant.mass_kg * GRAVITY_MPS2 / ratio, z,

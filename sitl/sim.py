@@ -89,6 +89,7 @@ class SimConfig:
     crash_speed_mps: float = 2.5
     crash_tilt_rad: float = 1.396  # 80°
     ground_effect: bool = True
+    ground_effect_gain: float = 1.0  # × Cheeseman–Bennett's (R/4z)² term (1 = the model)
     pad: PadConfig = field(default_factory=PadConfig)
     wind: WindConfig = field(default_factory=WindConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
@@ -107,6 +108,8 @@ class SimConfig:
             check_range(f"sensors.{name}", getattr(self.sensors, name), None, self.physics_hz,
                         "Hz; sensors are sampled in the physics loop, at most physics_hz")
         check_range("crash_tilt_rad", self.crash_tilt_rad, 0.1, math.pi)
+        check_range("ground_effect_gain", self.ground_effect_gain, 0.0, 3.0,
+                    "× the model's ground effect; 3 gives 4× thrust at the R/2 clip")
         for key, hz in (("inner_loop.rate_loop_hz", self.inner_loop.rate_loop_hz),
                         ("inner_loop.velocity_loop_hz", self.inner_loop.velocity_loop_hz),
                         ("wind.update_hz", self.wind.update_hz)):
@@ -267,7 +270,7 @@ class Simulator:
         """Change mass and CG relative to the nominal vehicle (replaces an earlier change)."""
         cx, cy, cz = (float(v) for v in cg_offset_frd_m)
         pl = make_plant(self.vehicle, self._h, float(mass_delta_kg), (cx, cy, cz),
-                        self.cfg.ground_effect)
+                        self.cfg.ground_effect, self.cfg.ground_effect_gain)
         self._plant = pl
         self._reach = max(math.sqrt(x * x + y * y + z * z)
                           for x, y, z in pl.rotors_frd_m + pl.feet_frd_m)

@@ -16,6 +16,7 @@ and shared by the scalar and the batched SITL. Models:
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 from sitl.world.pad import surface_height
@@ -24,13 +25,14 @@ if TYPE_CHECKING:
     from sitl.physics.plant import Plant, State
 
 
-def ground_effect_ratio(ops: Any, radius_m: float, height_m: Any) -> Any:
-    """Cheeseman–Bennett T_IGE/T_OGE = 1/(1-(R/4z)²), with z clipped at R/2 (ratio ≤ 4/3).
+def ground_effect_ratio(ops: Any, radius_m: float, height_m: Any, gain: float = 1.0) -> Any:
+    """Cheeseman–Bennett T_IGE/T_OGE = 1/(1-k(R/4z)²), with z clipped at R/2 (ratio ≤ 4/3
+    at the model's k = 1; ``gain`` k scales the effect, ratio ≤ 1/(1-k/4) at the clip).
 
     ``height_m`` is the rotor plane's height above the surface directly under that rotor.
     """
     x = radius_m / (4.0 * ops.maximum(height_m, 0.5 * radius_m))
-    return 1.0 / (1.0 - x * x)
+    return 1.0 / (1.0 - gain * x * x)
 
 
 def body_wrench(
@@ -50,7 +52,8 @@ def body_wrench(
     cx, cy, cz = pl.body_drag
     fx, fy, fz = -cx * abs(ux) * ux, -cy * abs(uy) * uy, -cz * abs(uz) * uz
     kf, ge, mx_ = pl.k_thrust, pl.ground_effect, ops.maximum
-    r4, r2 = 0.25 * pl.radius_m, 0.5 * pl.radius_m  # ground_effect_ratio, written out (hot)
+    # ground_effect_ratio, written out (hot): the gain k folded into R/4 as sqrt(k)
+    r4, r2 = 0.25 * pl.radius_m * math.sqrt(pl.ground_effect_gain), 0.5 * pl.radius_m
     mx = my = mz = sx = sy = sr = 0.0
     # every rotor higher than R/2 above any surface: the clip at R/2 cannot act (same result)
     clip = ge and not ops.all(-pd - pl.rotor_reach_m - (0.0 if pad is None else pad[3]) > r2)

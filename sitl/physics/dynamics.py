@@ -35,6 +35,7 @@ def make_plant(
     mass_delta_kg: float = 0.0,
     cg_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ground_effect: bool = True,
+    ground_effect_gain: float = 1.0,
 ) -> Plant:
     """Plant constants for a payload change: extra mass, CG moved by ``cg_offset_frd_m``.
 
@@ -64,7 +65,8 @@ def make_plant(
               for (x, y, z), sp in zip(rotors, ROTOR_SPINS, strict=True)),
         z0, max(math.sqrt(x * x + y * y + z * z) for x, y, z in rotors),
         vp.rotor_radius_m, vp.body_drag_coeff_kg_m, vp.rotor_drag_coeff_kg_rad,
-        lag_factor(dt_s, vp.motor_tau_s), dt_s, ground_effect,
+        lag_factor(dt_s, vp.motor_tau_s), dt_s, ground_effect and ground_effect_gain > 0.0,
+        float(ground_effect_gain),
     )
 
 

@@ -84,3 +84,4 @@ class Plant(NamedTuple):
     lag_a: float  # exp(-dt/τ)
     dt_s: float
     ground_effect: bool
+    ground_effect_gain: float = 1.0  # × the (R/4z)² term of Cheeseman–Bennett (1 = the model)

@@ -33,6 +33,13 @@ def _toml(text: str | bytes) -> Setup:
     return setup
 
 
+def _suite(text: str) -> Setup:
+    def setup(tmp: Path) -> None:
+        (tmp / "s.toml").write_text(text)
+
+    return setup
+
+
 def _dataset_without_episodes(tmp: Path) -> None:
     (tmp / "empty" / "data").mkdir(parents=True)
 
@@ -117,6 +124,18 @@ CASES: dict[str, tuple[Setup, list[str], tuple[str, ...]]] = {
     "--seed -1": (_nothing, ["run", "--seed", "-1"], ("--seed", ">= 0")),
     "experiment --seeds 0": (_nothing, ["experiment", "paper", "--seeds", "0",
                                         "--out", "{tmp}/paper"], ("--seeds", "1..100")),
+    "scenarios --seeds 0": (_nothing, ["experiment", "scenarios", "--seeds", "0",
+                                       "--out", "{tmp}/sc"], ("--seeds", "1..100")),
+    "scenarios unknown suite": (_nothing, ["experiment", "scenarios", "--suite", "nope",
+                                           "--out", "{tmp}/sc"], ("[--suite]", "no suite 'nope'",
+                                                                  "smoke")),
+    "scenarios bad key": (_suite("[scenario.gusts]\nwind = { gust_sd = 1.0 }\n"),
+                          ["experiment", "scenarios", "--suite", "{tmp}/s.toml", "--out",
+                           "{tmp}/sc"], ("{tmp}/s.toml", "[scenario.gusts.wind.gust_sd]",
+                                         "unknown key")),
+    "scenarios bad value": (_suite("[scenario.far]\nstarts = { r_min_m = 20.0 }\n"),
+                            ["experiment", "scenarios", "--suite", "{tmp}/s.toml", "--out",
+                             "{tmp}/sc"], ("[scenario.far.starts.r_min_m]", "geofence")),
     "train --epochs 0": (_dataset_without_episodes, ["train", "{tmp}/empty", "--out",
                                                      "{tmp}/pol", "--epochs", "0"],
                          ("--epochs", "1..100000")),

@@ -1,0 +1,276 @@
+"""``aerolearn experiment scenarios``: every controller of a seed flown on every scenario.
+
+Per seed: the paper's protocol in nominal conditions (:func:`run_experiment`: a seed whose
+``DIR/seed_XXX/done.json`` exists is reused, a missing one is run and stored as a paper
+seed), which gives the demo-trained policy (the version that flew its "Rollout" phase)
+and the R.A.I. policy (the version of its "R.A.I." phase). Then, per scenario, each
+controller of the suite (those two policies, PID, LQR, MRAC) flies M seeded starts at once
+on the batched SITL (:mod:`aerolearn.experiments.evaluate`) with the pad seen through the
+camera model (:class:`~aerolearn.experiments.camera.CameraFleet`). The policies fly
+their deterministic forward pass on the inputs their store names (``ck.spec``; the
+runner does not know the feature set), as ``aerolearn evaluate`` does.
+
+Interventions asked: on every ``cue_every_ticks``-th tick the policy's MC-dropout
+uncertainty (a mask bank of ``mc_samples`` passes per policy) is replayed through the
+daemon's debounced cue and the simulated supervisor's rule (buzzer, or ≥ takeover_leds
+LEDs for takeover_leds_hold_s; :func:`replay_cue`); an episode "asked" if the rule fired.
+The thresholds are the daemon's: calibrated from the demo-trained policy on the seed's
+demonstration states (≤ 1500), kept for the R.A.I. policy (``recalibrate = "never"``).
+Nothing takes over: every episode is flown unsupervised.
+
+Layout under ``DIR/scenarios/``: ``seed_XXX/NAME.json`` (one (seed, scenario): its episodes,
+written whole when all its controllers have flown; resume skips it unless the scenario,
+the policies or the settings changed — its fingerprint), ``NAME.md|json`` (the table),
+``summary.md|json`` and ``scenarios.png`` (see :mod:`aerolearn.experiments.scenario_report`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aerolearn.control import BASELINES
+from aerolearn.core.errors import AerolearnError, ConfigError
+from aerolearn.cues.levels import CueThresholds, calibrate
+from aerolearn.daemon.settings import AppConfig
+from aerolearn.experiments.camera import CameraFleet
+from aerolearn.experiments.evaluate import (
+    SUCCESS_RADIUS_M,
+    Actor,
+    BatchedFleet,
+    baseline_actor,
+    enveloped,
+    policy_inputs,
+)
+from aerolearn.experiments.results import read_rows
+from aerolearn.experiments.scenarios import Scenario, Suite
+from aerolearn.experiments.uncertainty_data import CAL_MAX_STATES, load_session
+from aerolearn.experiments.uncertainty_metrics import replay_cue
+from aerolearn.learning.checkpoint import Checkpoint
+from aerolearn.learning.uncertainty import MCDropoutEstimator
+from sitl.world.starts import ring_starts
+
+STARTS_SEED = 20_000  # + seed: the scenario starts, distinct from the paper's start sets
+
+
+@dataclass(frozen=True)
+class SeedPolicies:
+    """A finished paper seed's two policies and its cue thresholds."""
+
+    demo: Checkpoint
+    rai: Checkpoint
+    thresholds: CueThresholds
+
+
+def _phase_version(seed_dir: Path, phase: str) -> int:
+    versions = {r.policy_version for r in read_rows(seed_dir / "episodes.csv")
+                if r.phase == phase}
+    if not versions:
+        raise AerolearnError(f"{seed_dir}/episodes.csv: no '{phase}' episodes")
+    return max(versions)
+
+
+def seed_policies(seed_dir: Path, cfg: AppConfig, samples: int) -> SeedPolicies:
+    """The demo-trained and R.A.I. policies of a paper seed, and v1's cue thresholds."""
+    session = load_session(seed_dir, cfg)
+    by_version = {ck.version: ck for ck in session.versions}
+    demo_v, rai_v = _phase_version(seed_dir, "rollout"), _phase_version(seed_dir, "rai")
+    for v in (demo_v, rai_v):
+        if v not in by_version:
+            raise AerolearnError(f"{seed_dir}/policies: version {v} does not load")
+    demo = by_version[demo_v]
+    step = max(1, len(session.demo_x) // CAL_MAX_STATES)
+    u = _estimator(demo, samples, cfg).estimate_batch(session.demo_x[::step]).uncertainty
+    lv = cfg.cue_levels
+    return SeedPolicies(demo, by_version[rai_v],
+                        calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile))
+
+
+def _estimator(ck: Checkpoint, samples: int, cfg: AppConfig) -> MCDropoutEstimator:
+    return MCDropoutEstimator(ck.model, version=ck.version, samples=samples, masks="bank",
+                              seed=cfg.policy.seed + ck.version, pin=False)
+
+
+def make_fleet(sc: Scenario, starts: list[Any], seed: int, stale_s: float) -> CameraFleet:
+    """The batched SITL of a scenario (payload settled or added at the start), with camera."""
+    inner = BatchedFleet(sc.sim, starts, seed, sc.pad)
+    p = sc.payload
+    if p.active and p.when == "settled":
+        inner.sim.reset(seed=seed, starts=starts, pad=sc.pad,
+                        payload=(p.mass_kg, p.cg_offset_frd_m))
+    elif p.active:
+        inner.sim.set_payload(p.mass_kg, p.cg_offset_frd_m)
+    return CameraFleet(inner, sc.sim.sensors, seed=seed, stale_s=stale_s)
+
+
+def fly_controller(fleet: CameraFleet, actor: Actor, cfg: AppConfig, *,
+                   policy: Checkpoint | None = None, est: MCDropoutEstimator | None = None,
+                   every: int = 2) -> tuple[list[Any], list[tuple[np.ndarray, np.ndarray]]]:
+    """Fly until all are done; per vehicle the (t, u) of its scored ticks (policies)."""
+    dt, n = 1.0 / cfg.run.tick_hz, fleet.n
+    scored: list[list[tuple[float, float]]] = [[] for _ in range(n)]
+    tick = 0
+    while not fleet.done.all() and tick < 10_000_000:
+        obs = fleet.observe()
+        act = actor(obs, dt)
+        if est is not None and policy is not None and tick % every == 0:
+            idx = np.flatnonzero(~fleet.done & ~fleet.stale(obs.t_s))
+            if len(idx):
+                u = est.estimate_batch(policy_inputs(obs, policy.spec)[idx]).uncertainty
+                for i, ui in zip(idx, u, strict=True):
+                    scored[int(i)].append((obs.t_s, float(ui)))
+        fleet.command(enveloped(act, obs, cfg.envelope))
+        fleet.step(dt)
+        tick += 1
+    tracks = [(np.array([t for t, _ in s]), np.array([u for _, u in s])) for s in scored]
+    return fleet.outcomes(), tracks
+
+
+def _policy_actor(ck: Checkpoint) -> Actor:
+    def act(obs: Any, dt_s: float) -> np.ndarray:
+        return np.asarray(ck.model.predict(policy_inputs(obs, ck.spec)), dtype=np.float64)
+
+    return act
+
+
+def _rows(sc: Scenario, seed: int, name: str, starts: list[Any], outcomes: list[Any],
+          tracks: list[tuple[np.ndarray, np.ndarray]] | None, fleet: CameraFleet,
+          cfg: AppConfig, th: CueThresholds | None) -> list[dict[str, Any]]:
+    rows = []
+    for i, (st, o) in enumerate(zip(starts, outcomes, strict=True)):
+        landed = bool(o is not None and o.landed)
+        on_pad = bool(landed and o.on_pad)
+        nan = math.nan
+        row: dict[str, Any] = {
+            "scenario": sc.name, "seed": seed, "controller": name, "episode": i,
+            "start_north_m": st.north_m, "start_east_m": st.east_m,
+            "start_alt_m": st.altitude_m, "reason": "flying" if o is None else o.reason,
+            "landed": landed, "on_pad": on_pad,
+            "success": bool(on_pad and o.r_m <= SUCCESS_RADIUS_M),
+            "r_cm": 100.0 * o.r_m if landed else nan,
+            "x_cm": 100.0 * o.x_m if landed else nan, "y_cm": 100.0 * o.y_m if landed else nan,
+            "touchdown_mps": o.touchdown_speed_mps if landed else nan,
+            "duration_s": o.duration_s if o is not None else nan,
+            "stale_share": float(fleet.stale_ticks[i] / max(1, fleet.ticks[i])),
+            "asked": None, "first_ask_s": nan, "mean_uncertainty": nan}
+        if tracks is not None and th is not None and len(tracks[i][0]):
+            t, u = tracks[i]
+            rep = replay_cue(t, u, th, cfg.cue_levels.debounce,
+                             takeover_leds=cfg.pilot.takeover_leds,
+                             hold_s=cfg.pilot.takeover_leds_hold_s)
+            row |= {"asked": rep.asked, "first_ask_s": rep.first_ask_s,
+                    "mean_uncertainty": float(u.mean())}
+        rows.append(row)
+    return rows
+
+
+def fly_scenario(sc: Scenario, seed: int, pol: SeedPolicies, suite: Suite, cfg: AppConfig
+                 ) -> list[dict[str, Any]]:
+    """Every controller of the suite on M starts of one scenario; one row per episode."""
+    st = suite.settings
+    r = sc.starts
+    starts = ring_starts(STARTS_SEED + seed, st.starts, r.r_min_m, r.r_max_m, r.alt_min_m,
+                         r.alt_max_m, pad_ne_m=sc.pad.start_ne_m)
+    rows: list[dict[str, Any]] = []
+    for name in st.controllers:
+        fleet = make_fleet(sc, starts, seed, cfg.telemetry.stale_s)
+        if name in ("demo", "rai"):
+            ck = pol.demo if name == "demo" else pol.rai
+            outs, tracks = fly_controller(fleet, _policy_actor(ck), cfg, policy=ck,
+                                          est=_estimator(ck, st.mc_samples, cfg),
+                                          every=st.cue_every_ticks)
+            rows += _rows(sc, seed, name, starts, outs, tracks, fleet, cfg, pol.thresholds)
+        else:
+            outs, _ = fly_controller(fleet, baseline_actor(BASELINES[name], fleet.n), cfg)
+            rows += _rows(sc, seed, name, starts, outs, None, fleet, cfg, None)
+    return rows
+
+
+def fingerprint(sc: Scenario, suite: Suite, pol: SeedPolicies) -> str:
+    st = suite.settings
+    return sc.fingerprint({"starts_n": st.starts, "controllers": list(st.controllers),
+                           "mc_samples": st.mc_samples, "every": st.cue_every_ticks,
+                           "demo": [pol.demo.version, pol.demo.created_unix_s],
+                           "rai": [pol.rai.version, pol.rai.created_unix_s],
+                           "thresholds": [list(pol.thresholds.led_thresholds),
+                                          pol.thresholds.buzzer_threshold]})
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=True))
+    os.replace(tmp, path)
+
+
+def run_seed_scenarios(out: Path, seed: int, suite: Suite, cfg: AppConfig,
+                       log: Callable[[str], None] = print) -> int:
+    """Fly the seed's missing (or changed) scenarios; returns how many were flown."""
+    pol = seed_policies(out / f"seed_{seed:03d}", cfg, suite.settings.mc_samples)
+    folder = out / "scenarios" / f"seed_{seed:03d}"
+    folder.mkdir(parents=True, exist_ok=True)
+    flown = 0
+    for sc in suite.scenarios:
+        path, fp = folder / f"{sc.name}.json", fingerprint(sc, suite, pol)
+        if path.exists():
+            old = json.loads(path.read_text())
+            if old.get("fingerprint") == fp:
+                continue
+            log(f"  seed {seed} {sc.name}: scenario or policies changed; flying it again")
+        t0 = time.perf_counter()
+        rows = fly_scenario(sc, seed, pol, suite, cfg)
+        _write_json(path, {"scenario": sc.name, "seed": seed, "fingerprint": fp,
+                           "description": sc.description, "demo_version": pol.demo.version,
+                           "rai_version": pol.rai.version,
+                           "wall_s": time.perf_counter() - t0, "episodes": rows})
+        ok = sum(r["success"] for r in rows)
+        log(f"  seed {seed} {sc.name}: {len(rows)} episodes, {ok} within 15 cm "
+            f"({time.perf_counter() - t0:.1f} s)")
+        flown += 1
+    return flown
+
+
+def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite) -> list[dict[str, Any]]:
+    """Paper seeds (reused or run), then every (seed, scenario) missing, then the report."""
+    from aerolearn.experiments.experiment import run_experiment
+    from aerolearn.experiments.scenario_report import write_report
+
+    if seeds < 1:
+        raise ConfigError("--seeds", f"got {seeds}; must be >= 1", value=seeds)
+    run_experiment(cfg, out, seeds)
+    for s in range(seeds):
+        run_seed_scenarios(out, s, suite, cfg)
+    return write_report(out, suite)
+
+
+def cmd_scenarios(config: str, out: str, seeds: int, suite_name: str, *,
+                  quick: bool = False) -> int:
+    """``aerolearn experiment scenarios``: the suite is checked before anything flies."""
+    from dataclasses import replace
+
+    from aerolearn.daemon.settings import load_settings
+    from aerolearn.experiments.experiment import quick_config
+    from aerolearn.experiments.scenarios import REPO, load_suite
+    from sitl.sim import SimConfig
+
+    cfg = load_settings(config)
+    if quick:
+        cfg = quick_config(cfg)
+    cfg = replace(cfg, session=replace(cfg.session, live_status=False))
+    suite = load_suite(suite_name, getattr(cfg.link, "sim", None) or SimConfig(), REPO)
+    t0 = time.perf_counter()
+    print(f"scenario suite {suite.name}: {len(suite.scenarios)} scenarios, "
+          f"{suite.settings.starts} starts x {len(suite.settings.controllers)} controllers, "
+          f"{seeds} seed(s)", flush=True)
+    run_scenarios(cfg, Path(out), seeds, suite)
+    print((Path(out) / "scenarios" / "summary.md").read_text())
+    print(f"scenarios finished in {time.perf_counter() - t0:.1f} s; outputs in "
+          f"{Path(out) / 'scenarios'}")
+    return 0
