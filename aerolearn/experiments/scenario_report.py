@@ -140,18 +140,24 @@ def summary_figure(tables: Sequence[dict[str, Any]]) -> Figure:
             return np.array([math.nan if r is None else r[k] for r in rows], float)
 
         sd = np.nan_to_num(get("success_rate_sd_seeds"))
-        ax1.bar(x + (j - (len(ctrls) - 1) / 2) * w, 100 * get("success_rate"), w,
-                yerr=100 * sd, color=COLOUR[c], label=LABELS[c], capsize=2)
-        ax2.bar(x + (j - (len(ctrls) - 1) / 2) * w, get("mean_r_cm"), w,
-                yerr=np.nan_to_num(get("mean_r_cm_sd_seeds")), color=COLOUR[c], capsize=2)
+        xs = x + (j - (len(ctrls) - 1) / 2) * w
+        ax1.bar(xs, 100 * get("success_rate"), w, yerr=100 * sd, color=COLOUR[c],
+                label=LABELS[c], capsize=2)
+        for xi, r in zip(xs, rows, strict=True):
+            if r is not None:
+                ax1.text(xi, 1.0, f"{r['success']}/{r['episodes']}", rotation=90, ha="center",
+                         va="bottom", fontsize=6, color="0.2")
+        ax2.bar(xs, get("mean_r_cm"), w, yerr=np.nan_to_num(get("mean_r_cm_sd_seeds")),
+                color=COLOUR[c], capsize=2)
     ax1.set(ylabel="on the pad within 15 cm (%)", ylim=(0, 105),
             title="Scenario suite: success and landing error per controller")
     ax2.axhline(15.0, color="0.4", ls="--", lw=1)
-    ax2.set(ylabel="μr over on-pad landings (cm)", yscale="log")
+    ax2.set(ylabel="μr over on-pad landings (cm; none: no bar)", yscale="log")
     ax2.set_xticks(x, names, rotation=30, ha="right")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3, axis="y")
-    ax1.legend(ncols=min(5, len(ctrls)), fontsize=8, loc="upper right")
+    fig.legend(*ax1.get_legend_handles_labels(), ncols=min(5, len(ctrls)), fontsize=8,
+               loc="outside lower center")
     if not names:
         _note(ax1, "no scenarios stored")
     return fig
