@@ -9,7 +9,8 @@ Per scenario and controller, over every stored seed (``DIR/scenarios/seed_XXX/NA
 * touchdown — mean touchdown speed over the same on-pad landings;
 * asked — share of the policy's episodes in which the cue rule would have asked for an
   intervention (``—`` for the baselines, which have no uncertainty);
-* stale — share of ticks held because the camera's newest frame was too old.
+* stale — share of ticks held because the camera's newest frame was too old;
+* endings — episodes per ending (touchdown, timeout, crash, geofence, pad_side_collision).
 
 Written into ``DIR/scenarios/``: ``NAME.md`` and ``NAME.json`` per scenario, ``summary.md`` /
 ``summary.json`` (every scenario's table in suite order) and ``scenarios.png`` (success
@@ -65,6 +66,8 @@ def controller_row(eps: Sequence[dict[str, Any]], controller: str) -> dict[str, 
         "asked": sum(asks) if asks else None,
         "asked_rate": sum(asks) / len(asks) if asks else math.nan,
         "stale_share": mean([e["stale_share"] for e in mine]),
+        "endings": {k: sum(e["reason"] == k for e in mine)
+                    for k in sorted({e["reason"] for e in mine})},
     }
 
 
@@ -77,8 +80,8 @@ def _pct(v: float) -> str:
 
 
 HEADER = ("| controller | seeds | episodes | success (≤ 15 cm) | ± seeds | on pad | "
-          "μ / σ r (cm) | μr ± seeds | touchdown (m/s) | asked | stale |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|")
+          "μ / σ r (cm) | μr ± seeds | touchdown (m/s) | asked | stale | endings |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def markdown_row(r: dict[str, Any]) -> str:
@@ -87,7 +90,8 @@ def markdown_row(r: dict[str, Any]) -> str:
             f" ({_pct(r['success_rate'])}) | {_pct(r['success_rate_sd_seeds'])} | "
             f"{r['on_pad']} | {_f(r['mean_r_cm'])} / {_f(r['std_r_cm'])} | "
             f"{_f(r['mean_r_cm_sd_seeds'])} | {_f(r['touchdown_mps'], 2)} | {asked} | "
-            f"{_pct(r['stale_share'])} |")
+            f"{_pct(r['stale_share'])} | "
+            + ", ".join(f"{k} {v}" for k, v in r["endings"].items()) + " |")
 
 
 def scenario_table(out: Path, suite: Suite, name: str) -> dict[str, Any]:

@@ -92,6 +92,8 @@ def test_tables_match_the_stored_episodes(smoke: tuple[Path, object, object]) ->
             assert _same(row["touchdown_mps"], statistics.fmean(td) if td else math.nan)
             asks = [e["asked"] for e in mine if e["asked"] is not None]
             assert row["asked"] == (sum(asks) if asks else None)
+            ends = [e["reason"] for e in mine]
+            assert row["endings"] == {k: ends.count(k) for k in set(ends)}
             assert f"| {ok}/{len(mine)} (" in md
             if pad:
                 assert f"{statistics.fmean(pad):.1f} / {_sd(pad):.1f}" in md
