@@ -132,7 +132,7 @@ def summary_figure(tables: Sequence[dict[str, Any]]) -> Figure:
     """Success rate and μr per scenario (rows of bars: one per controller)."""
     names = [t["scenario"] for t in tables]
     ctrls = list(dict.fromkeys(r["controller"] for t in tables for r in t["rows"]))
-    fig = Figure(figsize=(max(8.0, 0.9 * len(names) * max(1, len(ctrls)) / 2.5), 7.5),
+    fig = Figure(figsize=(min(14.0, max(8.0, 0.35 * len(names) * max(1, len(ctrls)))), 7.5),
                  layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     x = np.arange(len(names))
