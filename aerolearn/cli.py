@@ -76,6 +76,12 @@ def _parser() -> Parser:
     exp.add_argument("--config", default=DEFAULT_CONFIG, help=CONFIG_HELP)
     exp.add_argument("--quick", action="store_true",
                      help="reduced protocol for tests and smoke runs (default: the full one)")
+    exp.add_argument("--ray", action="store_true",
+                     help="one Ray task per seed on a local Ray with this machine's CPUs "
+                     "(needs the [ray] extra; default: serial)")
+    exp.add_argument("--ray-address", default=None, metavar="ADDR",
+                     help="join the Ray cluster at ADDR (HOST:PORT of `ray start --head`, or "
+                     "auto) instead of starting one (default: none)")
 
     plot = sub.add_parser("plot", help="redraw an experiment's figures from its stored episodes")
     plot.add_argument("dir", help="an experiment folder (seed_XXX/ with their datasets)")
@@ -180,9 +186,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         run_demo()
         return 0
     if args.cmd == "experiment":
-        from aerolearn.experiments.experiment import cmd_experiment
+        from aerolearn.experiments.experiment import cmd_experiment, run_serial
 
-        return cmd_experiment(args.config, args.out, args.seeds, quick=args.quick)
+        engine = run_serial
+        if args.ray or args.ray_address:  # bad Ray flags fail here, one line, before any work
+            from aerolearn.experiments.ray_engine import RayEngine
+
+            engine = RayEngine.checked(args.ray_address)
+        return cmd_experiment(args.config, args.out, args.seeds, quick=args.quick,
+                              engine=engine)
     if args.cmd == "plot":
         from aerolearn.experiments.plots import cmd_plot
 

@@ -19,6 +19,9 @@ Layout of ``--out DIR``::
 Resuming: finished seeds (``done.json``) are kept; a seed without it continues in its own
 folder from the episodes already in its dataset — per episode and phase, not from scratch
 (see :func:`aerolearn.experiments.session.run_phases`): nothing is flown twice.
+
+``--ray`` / ``--ray-address``: the same seeds as Ray tasks, one per seed, the same layout
+(:mod:`aerolearn.experiments.ray_engine`); serial stays the default.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Protocol
 
 from aerolearn.core.types import EpisodeKind
 from aerolearn.daemon.app import open_daemon
@@ -175,7 +179,17 @@ def _rows(seed: int, results: Sequence[PhaseResult]) -> list[EpisodeRow]:
     return rows
 
 
-async def _run_seed(cfg: AppConfig, seed: int, root: Path, progress: Progress) -> SeedSummary:
+class EpisodeProgress(Protocol):
+    def step(self, seed: int, phase: str) -> None: ...
+
+
+def seed_dir(out: Path, seed: int) -> Path:
+    return out / f"seed_{seed:03d}"
+
+
+async def run_seed(cfg: AppConfig, seed: int, root: Path,
+                   progress: EpisodeProgress) -> SeedSummary:
+    """Fly (or resume) one seed in its folder ``root``; ``done.json`` is written last."""
     phases = paper_phases(cfg, seed)
     t0 = time.perf_counter()
     seed_cfg = replace(
@@ -209,15 +223,32 @@ def n_episodes(cfg: AppConfig) -> int:
     return sum(len(p.starts) for p in paper_phases(cfg, 0))
 
 
-def run_experiment(cfg: AppConfig, out: Path, seeds: int) -> list[SeedSummary]:
-    """Run (or resume) every seed, then write the tables and the figures."""
-    out.mkdir(parents=True, exist_ok=True)
-    todo = [s for s in range(seeds) if not (out / f"seed_{s:03d}" / "done.json").exists()]
-    progress = Progress(n_episodes(cfg) * len(todo), seeds)
+def todo_seeds(out: Path, seeds: int) -> list[int]:
+    """Seeds 0..seeds-1 whose folder has no ``done.json`` yet."""
+    return [s for s in range(seeds) if not (seed_dir(out, s) / "done.json").exists()]
+
+
+SeedEngine = Callable[[AppConfig, Path, list[int]], list[SeedSummary]]
+
+
+def run_serial(cfg: AppConfig, out: Path, todo: list[int]) -> list[SeedSummary]:
+    """The default engine: the seeds one after the other in this process."""
+    progress = Progress(n_episodes(cfg) * len(todo), len(todo))
     summaries = []
     for s in todo:  # an interrupted seed resumes in its folder (run_phases skips what is done)
-        summaries.append(asyncio.run(_run_seed(cfg, s, out / f"seed_{s:03d}", progress)))
+        summaries.append(asyncio.run(run_seed(cfg, s, seed_dir(out, s), progress)))
     progress.close()
+    return summaries
+
+
+def run_experiment(cfg: AppConfig, out: Path, seeds: int, *,
+                   engine: SeedEngine = run_serial) -> list[SeedSummary]:
+    """Run (or resume) every seed, then write the tables and the figures.
+
+    ``engine`` flies the unfinished seeds into their folders: serial by default, or one
+    Ray task per seed (:class:`aerolearn.experiments.ray_engine.RayEngine`)."""
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = engine(cfg, out, todo_seeds(out, seeds))
     write_results(out, seeds)
     from aerolearn.experiments.plots import plot_experiment
 
@@ -225,13 +256,14 @@ def run_experiment(cfg: AppConfig, out: Path, seeds: int) -> list[SeedSummary]:
     return summaries
 
 
-def cmd_experiment(config: str, out: str, seeds: int, *, quick: bool = False) -> int:
+def cmd_experiment(config: str, out: str, seeds: int, *, quick: bool = False,
+                   engine: SeedEngine = run_serial) -> int:
     cfg = load_settings(config)
     if quick:
         cfg = quick_config(cfg)
     cfg = replace(cfg, session=replace(cfg.session, live_status=False))
     t0 = time.perf_counter()
-    summaries = run_experiment(cfg, Path(out), seeds)
+    summaries = run_experiment(cfg, Path(out), seeds, engine=engine)
     for s in summaries:
         print(f"seed {s.seed}: {s.episodes} episodes in {s.wall_s:.1f} s")
     print((Path(out) / "results.md").read_text())
