@@ -7,7 +7,8 @@ process, into two temporary folders: serially, then as one Ray task per seed on 
 with this machine's CPUs (or the cluster at ``--address``). Prints the wall time of each,
 the speed-up ratio, the Ray start-up and shutdown overhead on its own (an empty session:
 init + one no-op task + shutdown) and the speed-up with that overhead taken out, and checks
-that every seed's episode hashes agree between the two runs. Threads are pinned to one.
+that every seed's episode hashes and per-episode rows, and the tables, agree between the
+two runs. Threads are pinned to one.
 """
 
 from __future__ import annotations
@@ -31,11 +32,13 @@ from aerolearn.experiments.ray_engine import RayEngine, ray_session  # noqa: E40
 REPO = Path(__file__).resolve().parents[1]
 
 
-def hashes(out: Path, seeds: int) -> list[list[str]]:
-    """Per seed, the stored episodes' sha256 in order."""
-    return [[json.loads(line)["sha256"] for line in
-             (out / f"seed_{s:03d}/dataset/meta/episodes.jsonl").read_text().splitlines()]
-            for s in range(seeds)]
+def numbers(out: Path, seeds: int) -> tuple[list[list[str]], list[bytes], bytes]:
+    """Per seed the stored episodes' sha256 in order and ``episodes.csv``; ``results.csv``."""
+    seed = [out / f"seed_{s:03d}" for s in range(seeds)]
+    hashes = [[json.loads(line)["sha256"] for line in
+               (d / "dataset/meta/episodes.jsonl").read_text().splitlines()] for d in seed]
+    return hashes, [(d / "episodes.csv").read_bytes() for d in seed], (
+        out / "results.csv").read_bytes()
 
 
 def timed(cfg: AppConfig, out: Path, seeds: int, engine: object = None) -> float:
@@ -68,7 +71,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_ray-") as tmp:
         serial_s = timed(cfg, Path(tmp) / "serial", args.seeds)
         ray_s = timed(cfg, Path(tmp) / "ray", args.seeds, engine)
-        same = hashes(Path(tmp) / "serial", args.seeds) == hashes(Path(tmp) / "ray", args.seeds)
+        a, b = (numbers(Path(tmp) / d, args.seeds) for d in ("serial", "ray"))
     overhead = ray_overhead_s(args.address)
     where = args.address or f"local Ray, {os.cpu_count()} CPUs"
     print(f"{args.seeds} seeds, {'full' if args.full else 'quick'} protocol, {where}")
@@ -77,7 +80,10 @@ def main() -> None:
     print(f"ray start+stop    {overhead:7.1f} s   (empty session: init, one task, shutdown)")
     net = ray_s - overhead
     print(f"ray minus that    {net:7.1f} s   speed-up {serial_s / net:.2f}x")
-    print(f"episode hashes identical per seed: {'yes' if same else 'NO'}")
+    for what, i in (("episode hashes", 0), ("episodes.csv", 1)):
+        same = [x == y for x, y in zip(a[i], b[i], strict=True)]
+        print(f"{what} identical per seed: {sum(same)}/{len(same)}")
+    print(f"results.csv identical: {'yes' if a[2] == b[2] else 'NO'}")
 
 
 if __name__ == "__main__":
