@@ -87,6 +87,7 @@ class GamepadState:
     yaw: float = 0.0
     trigger: bool = False  # held = human authority
     connected: bool = True
+    buttons: frozenset[str] = frozenset()  # operator buttons held (field mode), by name
 
 
 @dataclass(frozen=True, slots=True)

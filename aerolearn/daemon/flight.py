@@ -34,6 +34,9 @@ from aerolearn.learning.policy_runtime import PolicyRuntime
 from aerolearn.links.base import Link
 
 log = logging.getLogger("aerolearn.service")
+ABORT_HOLD = "abort (hold)"
+"""An end reason starting so: the vehicle holds where it is instead of the link's
+landing (field mode's ABORT with ``[field] abort = "hold"``)."""
 
 
 class EpisodeFlow:
@@ -165,6 +168,10 @@ class EpisodeFlow:
             log.warning("episode %d ended by the daemon: %s", stats.index, reason)
         if reason.startswith("failsafe"):
             notes.append(await self._bounded(self.link.hold(), "failsafe hold", 5.0))
+        if reason.startswith(ABORT_HOLD):  # the operator decides what comes next
+            notes.append(await self._bounded(self.link.hold(), "abort hold", 5.0))
+            self._record_outcome(stats, None, notes)
+            return
         link_outcome = None
         try:
             async with asyncio.timeout(self.cfg.run.episode_setup_timeout_s):

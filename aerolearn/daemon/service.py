@@ -54,6 +54,7 @@ from aerolearn.core.types import (
     HOLD,
     CueState,
     EpisodeKind,
+    GamepadState,
     Sample,
     Source,
     VelocityCommand,
@@ -146,6 +147,7 @@ class Daemon(EpisodeFlow):
         self._stop = asyncio.Event()
         self.stopped = False
         self.on_tick: Callable[[Daemon, Sample], None] | None = None
+        self.on_pad: Callable[[GamepadState], None] | None = None  # field mode's buttons
         self.last_decision: Decision | None = None  # the arbiter's, for on_tick observers
         self.timing: list[tuple[float, float, float]] | None = None  # per tick, s
         self.notifier = Notifier.from_env()  # systemd READY/WATCHDOG (no-op off systemd)
@@ -219,6 +221,15 @@ class Daemon(EpisodeFlow):
     def phase(self) -> str:
         """Phase name of the episode in flight ('' between episodes)."""
         return self._episode.spec.phase if self._episode is not None else ""
+
+    def end_episode_now(self, reason: str) -> bool:
+        """End the episode in flight after this tick (field mode's ABORT); ``reason`` goes
+        into its outcome (``flight.ABORT_HOLD`` first: hold instead of the link's
+        landing). False if no episode is flying."""
+        if self._episode is None or self._episode_done.is_set():
+            return False
+        self._end(reason)
+        return True
 
     def request_stop(self) -> None:
         """Ask the daemon to finish (signal handler, tests)."""
@@ -353,6 +364,8 @@ class Daemon(EpisodeFlow):
             return  # the episode ended while inference ran: this tick belongs to nobody
         auto_cmd = self._autonomous_command(ep.spec, snap, est)
         pad = self.gamepad.read(now_s)
+        if self.on_pad is not None:
+            self.on_pad(pad)
         self._arbiter, decision = arbitrate(
             self._arbiter,
             ArbiterInputs(

@@ -29,6 +29,7 @@ from aerolearn.cues import CueConfig
 from aerolearn.cues.levels import CueDebounce, CueThresholds
 from aerolearn.daemon.arbiter import ArbiterConfig
 from aerolearn.daemon.envelope import EnvelopeConfig
+from aerolearn.daemon.field_machine import FieldConfig
 from aerolearn.daemon.telemetry import TelemetryConfig
 from aerolearn.data.journal import JournalConfig
 from aerolearn.gamepads import GamepadConfig
@@ -193,6 +194,7 @@ class AppConfig:
     pilot: PilotConfig = field(default_factory=PilotConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)  # the pad camera beside a real link
+    fly: FieldConfig = field(default_factory=FieldConfig)  # `aerolearn fly`: the field mode
     source: str = ""
 
     def link_classes(self) -> tuple[Any, Any]:

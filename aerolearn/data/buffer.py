@@ -224,6 +224,7 @@ class ReplayBuffer:
         self._generation = 0
         self._spans: dict[int, _Span] = {}
         self._last: _Span | None = None
+        self._discarded: set[int] = set()  # episodes the operator took out of D
 
     @property
     def state_dim(self) -> int:
@@ -311,8 +312,34 @@ class ReplayBuffer:
             raise ValueError(f"episode {index} is not the latest one; episodes must be contiguous")
 
     def episodes(self) -> tuple[EpisodeSpan, ...]:
-        """One summary per episode, in recording order."""
-        return tuple(s.frozen() for s in self._spans.values() if s.length)
+        """One summary per episode, in recording order (discarded ones left out)."""
+        return tuple(s.frozen() for s in self._spans.values()
+                     if s.length and s.index not in self._discarded)
+
+    def discard(self, episode_index: int) -> int:
+        """Take one episode out of D: its rows stay stored (row numbers do not move) but
+        :meth:`training_arrays`, :meth:`recent_states`, :meth:`episodes` and
+        :attr:`human_count` skip it from now on. Returns its human samples; KeyError if
+        the episode is not here."""
+        span = self._spans[episode_index]
+        if episode_index in self._discarded:
+            return 0
+        self._discarded.add(episode_index)
+        self._human -= span.human
+        self._generation += 1
+        return span.human
+
+    @property
+    def discarded(self) -> frozenset[int]:
+        """Episodes taken out by :meth:`discard`."""
+        return frozenset(self._discarded)
+
+    def _kept(self, chunk: SampleColumns, n: int) -> np.ndarray | None:
+        """Row mask of a chunk without the discarded episodes (None: nothing discarded)."""
+        if not self._discarded:
+            return None
+        gone = np.fromiter(self._discarded, np.int64, len(self._discarded))
+        return ~np.isin(chunk.episode_index[:n], gone)
 
     def episode_arrays(self, episode_index: int) -> SampleColumns:
         """A copy of one episode's samples; KeyError if it is not in the buffer."""
@@ -338,6 +365,9 @@ class ReplayBuffer:
             mask = chunk.source[:n] == Source.HUMAN
             if wanted is not None:
                 mask &= np.isin(chunk.kind[:n], wanted)
+            kept = self._kept(chunk, n)
+            if kept is not None:
+                mask &= kept
             x, y = chunk.state[:n][mask], chunk.human_action[:n][mask]
             ok = np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
             xs.append(x[ok])
@@ -353,6 +383,9 @@ class ReplayBuffer:
         parts = []
         for chunk, rows in self._filled():
             mask = (chunk.kind[:rows] == int(kind)) & (chunk.source[:rows] != Source.HUMAN)
+            kept = self._kept(chunk, rows)
+            if kept is not None:
+                mask &= kept
             x = chunk.state[:rows][mask]
             parts.append(x[np.isfinite(x).all(axis=1)])
         if not parts:

@@ -190,6 +190,12 @@ class JournalWriter:
         returns without raising, then delete the journal file."""
         self._q.put(_End(episode_index, payload, finalize))
 
+    def after_pending(self, job: Callable[[], None]) -> None:
+        """Run ``job`` on the finalizer thread once every episode ended so far is
+        finalized (its Parquet file durable); retried like them until it does not raise."""
+        self._q.put(_End(-1, b"", job))  # -1: no journal of its own
+        self._wake.set()
+
     def flush(self, timeout_s: float) -> bool:
         """Block until what was enqueued so far had one forced write/fsync/finalize attempt;
         True if everything is then durable."""

@@ -196,6 +196,23 @@ class Recorder:
         write = functools.partial(self._dataset.write_episode, cols, record)
         self._journal.end_episode(index, payload, write)
 
+    def discard_episode(self, index: int, reason: str) -> int:
+        """Take a finished episode out of the training data D (the operator's "discard").
+
+        At once: the replay buffer skips it (the trainer never sees it again). On the
+        writer threads, after its Parquet file is durable: the file moves to ``deleted/``
+        (as ``aerolearn dataset delete`` does, never overwriting an earlier one), meta/ is
+        rebuilt without it and ``deleted/discarded.jsonl`` gets its record and ``reason``;
+        a restart therefore does not load it. Returns its human samples (0 if unknown)."""
+        if self._ep is not None and self._ep[0] == index:
+            raise ValueError(f"episode {index} is still open; end it first")
+        try:
+            human = self._buffer.discard(index)
+        except KeyError:  # no ticks recorded: nothing in D, no file
+            return 0
+        self._journal.after_pending(functools.partial(_move_out, self._dataset, index, reason))
+        return human
+
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Block until what was recorded so far is durable (True) or ``timeout_s`` passes.
 
@@ -243,6 +260,28 @@ class Recorder:
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+def _move_out(dataset: DatasetWriter, index: int, reason: str) -> None:
+    """Writer thread: episode ``index``'s file to deleted/, meta/ without it (idempotent,
+    so the finalizer may retry it after a disk error)."""
+    src = dataset.root / "data" / f"episode_{index:06d}.parquet"
+    gone = dataset.root / "deleted"
+    record = dataset.records.get(index)
+    if src.exists():
+        gone.mkdir(exist_ok=True)
+        target, n = gone / src.name, 1
+        while target.exists():
+            target, n = gone / f"{src.stem}.{n}{src.suffix}", n + 1
+        line = {**(record.to_json() if record else {"episode_index": index}),
+                "discarded": reason, "file": target.name}
+        with open(gone / "discarded.jsonl", "a", encoding="utf-8") as f:
+            f.write(json.dumps(line) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(src, target)
+    dataset.records.pop(index, None)
+    dataset.write_meta()
 
 
 def _lock(root: Path) -> int:

@@ -93,7 +93,7 @@ class Recovery:
         self.parts.sort(key=lambda c: int(c.episode_index[0]))
         for part in self.parts:
             self.buffer.load_episodes(part)
-        self.next_index = max(self.seen, default=-1) + 1
+        self.next_index = max([*self.seen, *_deleted_indices(self.root)], default=-1) + 1
         ends = [r.dataset_from_index + r.length for r in records.values()]
         self.next_global = max([len(self.buffer), *ends])
         return RecoveryReport(len(records), len(self.buffer), tuple(self.recovered),
@@ -188,6 +188,17 @@ class Recovery:
         path.unlink()
         self.recovered.append(index)
         self.samples_recovered += len(cols)
+
+
+def _deleted_indices(root: Path) -> list[int]:
+    """Indices of the episodes moved to deleted/ (discarded, `dataset delete`): never
+    given to a new episode, so an index names one flight for good."""
+    out = []
+    for p in (root / "deleted").glob("episode_*.parquet"):
+        stem = p.name.removeprefix("episode_").split(".")[0]
+        if stem.isdigit():
+            out.append(int(stem))
+    return out
 
 
 def _header_meta(raw: bytes, samples: tuple[Sample, ...]) -> tuple[EpisodeKind, EpisodeMeta]:

@@ -16,7 +16,7 @@ import logging
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -62,6 +62,36 @@ class TriggerMap:
         check_range("release_below", self.release_below, -1.0, self.press_above)
 
 
+OPERATOR_BUTTONS = ("demo", "autonomous", "abort", "discard", "keep")
+"""Field mode's operator buttons (aerolearn.daemon.field_machine), in ButtonMap order."""
+
+
+@dataclass(frozen=True, slots=True)
+class ButtonMap:
+    """Raw button number of each field-mode operator button; -1 = not mapped."""
+
+    demo: int = -1
+    autonomous: int = -1
+    abort: int = -1
+    discard: int = -1
+    keep: int = -1
+
+    def __post_init__(self) -> None:
+        seen: dict[int, str] = {}
+        for name in OPERATOR_BUTTONS:
+            index = getattr(self, name)
+            check_range(name, index, -1, 63)
+            if index >= 0 and index in seen:
+                raise ConfigError(name, f"button {index} is already {seen[index]!r}",
+                                  value=index)
+            seen[index] = name
+
+    def pressed(self, buttons: Sequence[bool]) -> frozenset[str]:
+        """Names of the mapped buttons held in ``buttons``."""
+        return frozenset(f.name for f in fields(self)
+                         if 0 <= (i := getattr(self, f.name)) < len(buttons) and buttons[i])
+
+
 @dataclass(frozen=True, slots=True)
 class PadMapping:
     """Raw joystick layout → operator sticks (conventions of aerolearn.gamepads.mapping)."""
@@ -72,6 +102,13 @@ class PadMapping:
     yaw: AxisMap
     trigger: TriggerMap
     name_hint: str = ""  # substring of the SDL joystick name this layout was written for
+    buttons: ButtonMap = field(default_factory=ButtonMap)  # field mode's operator buttons
+
+    def __post_init__(self) -> None:
+        t = self.trigger
+        if t.kind == "button" and t.index in [getattr(self.buttons, n) for n in OPERATOR_BUTTONS]:
+            raise ConfigError("buttons", f"button {t.index} is the authority trigger",
+                              value=t.index)
 
 
 def _resolve(path: str) -> Path:
@@ -139,7 +176,8 @@ def decode(
     if trig is None or any(c is None for c in chans):
         return GamepadState(t_s=now_s, connected=False)
     fwd, right, up, yaw = (float(c) for c in chans if c is not None)
-    return GamepadState(t_s=now_s, forward=fwd, right=right, up=up, yaw=yaw, trigger=trig)
+    return GamepadState(t_s=now_s, forward=fwd, right=right, up=up, yaw=yaw, trigger=trig,
+                        buttons=mapping.buttons.pressed(buttons))
 
 
 def _import_pygame() -> Any:
