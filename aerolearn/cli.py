@@ -41,6 +41,19 @@ def _parser() -> Parser:
                      help="delete the data dir first (default: continue it)")
     add_log_flags(run)
 
+    fly = sub.add_parser(
+        "fly", help="field mode: the daemon driven from the gamepad (README: Field mode)",
+        description="Field mode: a long-running daemon; the operator starts demonstrations "
+        "and autonomous episodes, aborts, keeps and discards them from the gamepad, and the "
+        "background trainer retrains on each kept human episode. Stop with Ctrl-C/SIGTERM.")
+    fly.add_argument("--config", default="configs/px4.toml",
+                     help=f"{CONFIG_HELP} (default: %(default)s)")
+    fly.add_argument("--data-dir", default=None,
+                     help="where the dataset and policies go (default: [run] data_dir)")
+    fly.add_argument("--seed", type=int_in(0), default=None,
+                     help="seed of the episode noise, >= 0 (default: [run] seed)")
+    add_log_flags(fly)
+
     tr = sub.add_parser("train", help="train a policy offline from a dataset folder")
     tr.add_argument("dataset", help="a dataset folder (…/dataset) written by the daemon")
     tr.add_argument("--out", required=True, help="policy store folder to write the new version to")
@@ -144,7 +157,8 @@ def _preflight(args: argparse.Namespace) -> None:
     if getattr(args, "config", None) is not None:
         read_regular_file(resolve_config_path(args.config, REPO), key="--config",
                           source=args.config)
-    for cmd, flag, dest in (("run", "--data-dir", "data_dir"), ("experiment", "--out", "out")):
+    for cmd, flag, dest in (("run", "--data-dir", "data_dir"), ("fly", "--data-dir", "data_dir"),
+                            ("experiment", "--out", "out")):
         value = getattr(args, dest, None) if args.cmd == cmd else None
         if value:
             check_writable_dir(flag, Path(value))
@@ -162,6 +176,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from aerolearn.commands import cmd_run
 
         return asyncio.run(cmd_run(args.config, args.data_dir, args.seed, args.fresh))
+    if args.cmd == "fly":
+        from aerolearn.fly_command import cmd_fly
+
+        return asyncio.run(cmd_fly(args.config, args.data_dir, args.seed))
     if args.cmd == "train":
         from aerolearn.commands import cmd_train
 

@@ -62,6 +62,7 @@ RULES: dict[str, tuple[str, ...]] = {
     "aerolearn.ops": ("=aerolearn", CORE, "aerolearn.data"),
     "aerolearn.cli": ("aerolearn", *SITL_ALL),
     "aerolearn.commands": ("aerolearn",),
+    "aerolearn.fly_command": ("aerolearn",),  # `aerolearn fly`, a command body like commands
     "sitl": (),  # the package face registers the Gymnasium env by name only
     "sitl.state": (),
     "sitl.world": (*SITL_INTERFACE, "sitl.state"),

@@ -167,8 +167,14 @@ def step(state: FieldState, event: Event, cfg: FieldConfig,
          epochs: Epochs) -> tuple[FieldState, tuple[Action, ...]]:
     """One event in, the new state and what to do (see the module doc)."""
     if isinstance(event, PadChanged):
-        word = "connected" if event.connected else "lost"
-        return replace(state, pad_connected=event.connected), (Say(f"gamepad {word}"),)
+        s = replace(state, pad_connected=event.connected)
+        if event.connected:
+            return s, (Say("gamepad connected"),)
+        if not state.pad_connected:  # never had one: the wait message says it
+            return s, ()
+        flying = " (the vehicle holds until the trigger is pulled)" \
+            if state.flying is not None else ""
+        return s, (Say(f"gamepad lost{flying}"),)
     if isinstance(event, EpisodeEnded):
         last = LastEpisode(event.index, event.kind, event.human_ticks)
         s = replace(state, flying=None, aborting=False, last=last, episodes=state.episodes + 1)

@@ -13,7 +13,11 @@ from __future__ import annotations
 import asyncio
 import importlib.util
 import json
+import os
+import signal
+import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -210,3 +214,43 @@ async def test_field_mode_from_a_virtual_gamepad(tmp_path: Path) -> None:
     (again,) = fs2.record.episodes
     assert again.index == auto.index + 1 and again.policy_version == 1
     assert [e.episode_index for e in d2.recorder.buffer.episodes()] == [demo.index, again.index]
+
+
+def test_fly_cli_on_the_sitl_config_waits_for_a_gamepad_and_stops_on_sigint(
+        tmp_path: Path) -> None:
+    """``aerolearn fly --config configs/sitl.toml`` with no gamepad anywhere: the SITL config
+    is taken (its simulated pilot swapped for pygame, real-time pacing, both said), nothing
+    arms and it says why; SIGINT ends it with exit 130, one closing line, no traceback."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "aerolearn.cli", "fly", "--config", "configs/sitl.toml",
+           "--data-dir", str(tmp_path / "data")]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    timer = threading.Timer(120.0, proc.kill)  # bound: a hung daemon fails, never hangs
+    timer.start()
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if line.startswith("waiting for a gamepad"):
+                proc.send_signal(signal.SIGINT)
+        rc = proc.wait(30)
+    finally:
+        timer.cancel()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        assert proc.stdout is not None
+        proc.stdout.close()
+    text = "\n".join(lines)
+    assert rc == 130, text
+    assert lines[0].startswith("aerolearn fly: configs/sitl.toml — link sim, data in ")
+    assert "; gamepad: pygame, the config's sim_pilot has no buttons" in lines[0]
+    assert "; SITL paced in real time" in lines[0]
+    assert "gamepad lost" not in text  # never had one
+    assert "aerolearn fly: new dataset in" in text and "no policy yet" in text
+    assert any(x.startswith("waiting for a gamepad: nothing arms until one is connected")
+               for x in lines)
+    assert lines[-1].startswith("aerolearn fly: stopped; 0 episodes flown"), text
+    assert "Traceback" not in text

@@ -288,8 +288,10 @@ def daemon_config(tmp_path: Path, url: str, extra: str = "") -> Path:
         assert old in text
         text = text.replace(old, new)
     config = tmp_path / "px4-test.toml"
-    config.write_text(text + '\n[gamepad]\ntype = "scripted"\n\n[session]\n'
-                      'live_status = false\n' + extra)
+    pygame = '[gamepad]\ntype = "pygame"'
+    assert pygame in text  # as shipped: the operator's pad; here a scripted one
+    text = text.replace(pygame, '[gamepad]\ntype = "scripted"')
+    config.write_text(text + '\n[session]\nlive_status = false\n' + extra)
     return config
 
 
