@@ -190,7 +190,7 @@ async def test_field_mode_from_a_virtual_gamepad(tmp_path: Path) -> None:
     pad2 = vg.VirtualGamepad()
     lines: list[str] = []
     async with open_daemon(cfg) as d2:
-        fs2 = FieldSession(d2, cfg, out=lines.append)
+        fs2 = FieldSession(d2, cfg, out=lambda line: (lines.append(line), print(line)))
 
         async def second(dd: Daemon) -> None:
             flying = asyncio.create_task(fs2.run(dd))
