@@ -22,7 +22,7 @@ import contextlib
 import logging
 import math
 from collections.abc import Callable, Coroutine
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from aerolearn.core.types import EpisodeKind, GamepadState, StartPose
@@ -97,6 +97,7 @@ class FieldSession:
         period_s = 1.0 / self.fcfg.poll_hz
         try:
             if not self.state.has_policy and self._trainable():  # e.g. killed mid-training
+                self.state = replace(self.state, training=())  # the machine knows it runs
                 self._train(Train(self.epochs.initial, ()))
             while True:
                 if self._failure is not None:

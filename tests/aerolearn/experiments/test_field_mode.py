@@ -78,11 +78,12 @@ async def until(cond: Callable[[], Any], what: str, timeout_s: float = 60.0) -> 
     return value
 
 
-async def press(pad: Any, fs: FieldSession, name: str, done: Callable[[], Any]) -> None:
+async def press(pad: Any, fs: FieldSession, name: str, done: Callable[[], Any],
+                timeout_s: float = 60.0) -> None:
     """Press ``name`` until the session reacts (``done``), then release it."""
     pad.hold(name)
     try:
-        await until(done, f"the session to react to {name}")
+        await until(done, f"the session to react to {name}", timeout_s)
     finally:
         pad.hold(name, False)
 
@@ -97,18 +98,20 @@ def runs(values: list[Any]) -> list[Any]:
     return [v for i, v in enumerate(values) if i == 0 or values[i - 1] != v]
 
 
-async def operator(d: Daemon, fs: FieldSession, pad: Any) -> None:
-    """The operator's sequence on the virtual pad."""
+async def operator(d: Daemon, fs: FieldSession, pad: Any, setup_s: float = 60.0) -> None:
+    """The operator's sequence on the virtual pad (``setup_s``: bound on a take-off)."""
     await until(lambda: fs.state.pad_connected, "the gamepad to be seen")
-    await press(pad, fs, "demo", lambda: d.recorder.current_episode is not None)
+    await press(pad, fs, "demo", lambda: d.recorder.current_episode is not None, setup_s)
     await until(lambda: frames(d) >= 120, "a hover under the human's sticks")
     pad.sticks(forward=0.3, up=-1.0)  # fly forward and down to the floor
-    await until(lambda: len(fs.record.episodes) == 1, "the demonstration's touchdown")
+    await until(lambda: len(fs.record.episodes) == 1, "the demonstration's touchdown",
+                setup_s)
     pad.sticks()
     await press(pad, fs, "keep", lambda: fs.record.kept)
     await until(lambda: fs.state.has_policy, "the background trainer's first policy")
 
-    await press(pad, fs, "autonomous", lambda: d.recorder.current_episode is not None)
+    await press(pad, fs, "autonomous", lambda: d.recorder.current_episode is not None,
+                setup_s)
     await until(lambda: frames(d) >= 40, "the policy flying")
     pad.trigger(True)
     pad.sticks(up=1.0)  # the take-over: climb
@@ -254,3 +257,71 @@ def test_fly_cli_on_the_sitl_config_waits_for_a_gamepad_and_stops_on_sigint(
                for x in lines)
     assert lines[-1].startswith("aerolearn fly: stopped; 0 episodes flown"), text
     assert "Traceback" not in text
+
+
+def start_camera(sih: Any, control_port: int) -> subprocess.Popen[bytes]:
+    """The pad camera beside PX4 SIH (as tools/run_px4.py starts it)."""
+    cmd = [sys.executable, "-m", "sitl.endpoints.sih_camera",
+           "--truth", f"udpin:127.0.0.1:{sih.truth_port}",
+           "--target", f"udpout:127.0.0.1:{sih.offboard_port}",
+           "--control", f"udpin:127.0.0.1:{control_port}", "--sysid", str(sih.sysid)]
+    return subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            stdout=subprocess.DEVNULL)
+
+
+@pytest.mark.slow
+async def test_field_mode_on_px4_sih_from_a_virtual_gamepad(
+        tmp_path: Path, px4_sih: Any, free_port: Callable[[], int]) -> None:
+    """The same operator sequence against a real PX4 (SIH physics, wall time, bounded):
+    take-offs, the demonstration flown to the floor by the virtual sticks (touchdown from
+    the pad camera's truth), v1 trained, an autonomous episode with a trigger take-over,
+    aborted to PX4's Hold in the air, discarded. Skips where ../shared/px4-sitl is absent."""
+    sih = px4_sih(COM_OBL_RC_ACT=4)
+    control = free_port()
+    camera = start_camera(sih, control)
+    cfg = load_settings(ROOT / "configs" / "px4-sih.toml")
+    cfg = replace(
+        cfg, run=replace(cfg.run, data_dir=str(tmp_path)),
+        link=replace(cfg.link, url=sih.url),
+        truth=replace(cfg.truth, url=f"udpout:127.0.0.1:{control}"),
+        gamepad=GamepadConfig(type="pygame", shape=cfg.gamepad.shape),
+        trainer=replace(cfg.trainer, initial_epochs=5, intervention_epochs=5),
+        fly=FieldConfig(abort="hold"))
+    timeline: list[tuple[int, int, Authority]] = []
+    pad = vg.VirtualGamepad()
+    pad.attach()
+    try:
+        async with open_daemon(cfg) as d:
+            fs = FieldSession(d, cfg, out=print)
+            d.on_tick = lambda dd, s: timeline.append(
+                (s.episode_index, int(s.source), dd.last_decision.authority))
+
+            async def session(dd: Daemon) -> None:
+                flying = asyncio.create_task(fs.run(dd))
+                try:
+                    await operator(dd, fs, pad, setup_s=150.0)
+                finally:
+                    flying.cancel()
+
+            async with asyncio.timeout(420):
+                await d.run(session)
+    finally:
+        pad.detach()
+        camera.terminate()
+        camera.wait(10)
+    demo, auto = fs.record.episodes
+    assert demo.outcome is not None and demo.outcome.landed, demo.outcome
+    assert auto.outcome is not None and auto.outcome.reason.startswith("abort (hold): operator")
+    assert auto.interventions >= 1 and fs.record.discarded == [auto.index]
+    assert [t.accepted for t in fs.record.trainings] == [True] and d.policy.version == 1
+    root = tmp_path / "dataset"
+    assert list(episode_files(root)) == [demo.index]
+    (gone,) = [json.loads(x) for x in
+               (root / "deleted" / "discarded.jsonl").read_text().splitlines()]
+    auto_cols = read_episode(root / "deleted" / gone["file"])
+    assert auto_cols.source.tolist() == [s for i, s, _ in timeline if i == auto.index]
+    assert set(read_episode(episode_files(root)[demo.index]).source.tolist()) == {Source.HUMAN}
+    human = auto_cols.source == Source.HUMAN
+    assert 30 <= human.sum() <= 60
+    auth = runs([a for i, _, a in timeline if i == auto.index])
+    assert auth == [Authority.AUTO, Authority.HUMAN, Authority.AUTO], auth
