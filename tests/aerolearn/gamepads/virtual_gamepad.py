@@ -30,6 +30,20 @@ N_AXES, N_BUTTONS, N_HATS = 6, 11, 1  # an F310 in X mode
 F310_REST = {2: -1.0, 5: -1.0}  # LT and RT axes rest at -1; sticks at 0
 
 
+NAME = b"Logitech Gamepad F310 (SDL virtual)"  # the mapping's name_hint "F310" fits it
+
+
+class VirtualDesc(ctypes.Structure):
+    """SDL_VirtualJoystickDesc (SDL >= 2.24, version 1): a named device."""
+
+    _fields_ = [(n, ctypes.c_uint16) for n in ("version", "type", "naxes", "nbuttons", "nhats",
+                                               "vendor_id", "product_id", "padding")] + [
+        ("button_mask", ctypes.c_uint32), ("axis_mask", ctypes.c_uint32),
+        ("name", ctypes.c_char_p), ("userdata", ctypes.c_void_p)] + [
+        (n, ctypes.c_void_p) for n in ("Update", "SetPlayerIndex", "Rumble", "RumbleTriggers",
+                                       "SetLED", "SendEffect")]
+
+
 class VirtualPadUnavailable(RuntimeError):
     """This SDL cannot attach virtual joysticks (older than 2.0.14, or not loaded)."""
 
@@ -63,6 +77,9 @@ def pygame_sdl() -> ctypes.CDLL:
     ):
         fn = getattr(sdl, name)
         fn.argtypes, fn.restype = args, res
+    if hasattr(sdl, "SDL_JoystickAttachVirtualEx"):
+        ex = sdl.SDL_JoystickAttachVirtualEx
+        ex.argtypes, ex.restype = [ctypes.POINTER(VirtualDesc)], c_int
     return sdl
 
 
@@ -82,8 +99,14 @@ class VirtualGamepad:
         # Our own reference on SDL's joystick subsystem: pygame.joystick.quit() (the
         # daemon closing its gamepad) then does not free the device under our handle.
         self._check(self.sdl.SDL_InitSubSystem(SDL_INIT_JOYSTICK), "joystick init")
-        index = self.sdl.SDL_JoystickAttachVirtual(JOYSTICK_TYPE_GAMECONTROLLER, N_AXES,
-                                                     N_BUTTONS, N_HATS)
+        if hasattr(self.sdl, "SDL_JoystickAttachVirtualEx"):  # named like the real pad
+            desc = VirtualDesc(version=1, type=JOYSTICK_TYPE_GAMECONTROLLER, naxes=N_AXES,
+                               nbuttons=N_BUTTONS, nhats=N_HATS, vendor_id=0x046D,
+                               product_id=0xC21D, name=NAME)
+            index = self.sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
+        else:
+            index = self.sdl.SDL_JoystickAttachVirtual(JOYSTICK_TYPE_GAMECONTROLLER, N_AXES,
+                                                       N_BUTTONS, N_HATS)
         if index < 0:
             raise VirtualPadUnavailable(f"attach failed: {self.sdl.SDL_GetError()!r}")
         joy = self.sdl.SDL_JoystickOpen(index)
