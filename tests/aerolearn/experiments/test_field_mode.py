@@ -126,6 +126,7 @@ async def operator(d: Daemon, fs: FieldSession, pad: Any, setup_s: float = 60.0)
     await asyncio.to_thread(d.recorder.flush, 10.0)
 
 
+@pytest.mark.slow
 async def test_field_mode_from_a_virtual_gamepad(tmp_path: Path) -> None:
     try:
         pad = vg.VirtualGamepad()
@@ -219,6 +220,7 @@ async def test_field_mode_from_a_virtual_gamepad(tmp_path: Path) -> None:
     assert [e.episode_index for e in d2.recorder.buffer.episodes()] == [demo.index, again.index]
 
 
+@pytest.mark.slow
 def test_fly_cli_on_the_sitl_config_waits_for_a_gamepad_and_stops_on_sigint(
         tmp_path: Path) -> None:
     """``aerolearn fly --config configs/sitl.toml`` with no gamepad anywhere: the SITL config
