@@ -29,6 +29,7 @@ from aerolearn.cues import CueConfig
 from aerolearn.cues.levels import CueDebounce, CueThresholds
 from aerolearn.daemon.arbiter import ArbiterConfig
 from aerolearn.daemon.envelope import EnvelopeConfig
+from aerolearn.daemon.field_machine import FieldConfig
 from aerolearn.daemon.telemetry import TelemetryConfig
 from aerolearn.daemon.view_state import ViewConfig
 from aerolearn.data.journal import JournalConfig
@@ -196,6 +197,7 @@ class AppConfig:
     session: SessionConfig = field(default_factory=SessionConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)  # the pad camera beside a real link
     view: ViewConfig = field(default_factory=ViewConfig)  # the ground-station web page
+    fly: FieldConfig = field(default_factory=FieldConfig)  # `aerolearn fly`: the field mode
     source: str = ""
 
     def link_classes(self) -> tuple[Any, Any]:
