@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import shutil
 import sys
 import time
@@ -121,16 +122,35 @@ def cmd_dataset_info(dataset: str) -> int:
     return 0
 
 
-def load_buffer(root: Path, state_dim: int) -> ReplayBuffer:
-    """Every episode of a dataset folder in a fresh replay buffer."""
+def recorded_state_names(root: Path) -> list[str] | None:
+    """The state names a dataset's meta/info.json lists (None if it lists none)."""
+    try:
+        info = json.loads((root / "meta" / "info.json").read_text())
+        names = info["features"]["observation.state"]["names"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return [str(n) for n in names] if isinstance(names, list) else None
+
+
+def load_buffer(root: Path, state_dim: int,
+                names: tuple[str, ...] | None = None) -> ReplayBuffer:
+    """Every episode of a dataset folder in a fresh replay buffer; with ``names`` (the
+    configured features' input names) the dataset's recorded state names must match
+    (same width is not enough: sincos yaw and pad-relative velocity both give 5)."""
     check_dataset_dir(root)
+    have = recorded_state_names(root) if names is not None else None
+    if names is not None and have is not None and have != list(names):
+        raise AerolearnError(
+            f"{root} records states {have}, the configuration's [features] give "
+            f"{list(names)}: set [features] yaw_encoding / velocity to what the data was "
+            "recorded with")
     buffer = ReplayBuffer(state_dim)
     for cols in load_dataset(root):
         if cols.state_dim != state_dim:
             raise AerolearnError(
                 f"{root} holds states of width {cols.state_dim}, the configuration's features "
-                f"give {state_dim}: set [features] yaw_encoding to what the data was recorded "
-                "with (none: 3, raw: 4, sincos: 5)")
+                f"give {state_dim}: set [features] yaw_encoding / velocity to what the data "
+                "was recorded with (see its meta/info.json observation.state names)")
         buffer.load_episodes(cols)
     return buffer
 
@@ -157,7 +177,7 @@ async def cmd_train(dataset: str, out: str, config: str, epochs: int | None) -> 
     cfg = load_settings(config)
     if epochs is not None and epochs < 1:
         raise ConfigError("--epochs", f"must be >= 1, got {epochs}", value=epochs)
-    buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
+    buffer = load_buffer(Path(dataset), cfg.features.n_inputs, cfg.features.input_names)
     need = 2 * cfg.trainer.batch_size  # what the trainer itself refuses below
     if buffer.human_count < need:
         raise AerolearnError(f"{dataset} holds {buffer.human_count} human samples; training "
@@ -197,7 +217,7 @@ def cmd_calibrate(dataset: str, policies: str, config: str) -> int:
         print(f"refused v{r.version}: {r.reason}", file=sys.stderr)
     if scan.checkpoint is None:
         raise AerolearnError(f"no usable policy in {policies}")
-    buffer = load_buffer(Path(dataset), cfg.features.n_inputs)
+    buffer = load_buffer(Path(dataset), cfg.features.n_inputs, cfg.features.input_names)
     x, _ = buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
     if len(x) < 2:
         raise AerolearnError(f"{dataset} has no demonstration samples to calibrate on")

@@ -227,6 +227,11 @@ class BatchedSim:
         return self._padt
 
     @property
+    def pad_vel_ne_mps(self) -> tuple[float, float]:
+        """The pad's world velocity now (north, east), as the scalar truth's pad_vel_ned_mps."""
+        return (self._pad_ne[2], self._pad_ne[3])
+
+    @property
     def t_s(self) -> float:
         return self._k * self._h
 

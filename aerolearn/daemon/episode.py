@@ -176,9 +176,9 @@ def state_of(snap: Snapshot, spec: FeatureSpec) -> tuple[float, ...] | None:
     """The policy input of this tick, or None without fresh-enough vehicle and pad data."""
     if snap.vehicle is None or snap.target is None or not snap.target.valid:
         return None
-    return state_vector(
-        snap.target.pad_rel_heading_m, snap.vehicle.yaw_rad, snap.altitude_est_m, spec
-    )
+    v = snap.vehicle
+    return state_vector(snap.target.pad_rel_heading_m, v.yaw_rad, snap.altitude_est_m, spec,
+                        v.vel_ned_mps, snap.pad_vel_ned_est_mps)
 
 
 def control_input(snap: Snapshot) -> ControlInput:

@@ -12,6 +12,9 @@ A gate alone can lock a filter out for good: the altitude sensor measures height
 and every later reading would then be "an outlier". After ``max_consecutive_rejects``
 rejections in a row the filter re-initialises on the current reading (counted as a reset).
 
+:class:`Intake` also feeds every new pad fix, with the newest vehicle yaw and velocity, to
+the pad-velocity filter (:mod:`aerolearn.daemon.pad_track`) the velocity features use.
+
 :class:`Intake` is the thin, clock-free shell the daemon feeds: ``update_vehicle`` /
 ``update_target`` with whatever the link returns (re-fed duplicates are ignored), and
 ``snapshot(now_s)`` for the tick. Data age is measured on the samples' own ``t_s``, so a
@@ -29,6 +32,7 @@ from filterpy.kalman import KalmanFilter
 
 from aerolearn.core.config import check_positive, check_range
 from aerolearn.core.types import TargetState, VehicleState
+from aerolearn.daemon.pad_track import PadTrackConfig, PadVelocityFilter
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,6 +169,7 @@ class TelemetryConfig:
     land_s: float = 1.0  # older still: ask the flight stack to hold/land
     require_target: bool = True  # the pad estimate's age counts too
     altitude: AltitudeFilterConfig = field(default_factory=AltitudeFilterConfig)
+    pad_track: PadTrackConfig = field(default_factory=PadTrackConfig)
 
     def __post_init__(self) -> None:
         check_positive("stale_s", self.stale_s)
@@ -199,6 +204,7 @@ class Snapshot:
     stale: bool
     land: bool
     vz_up_est_mps: float = math.nan
+    pad_vel_ned_est_mps: tuple[float, float] = (math.nan, math.nan)  # camera-track filter
 
 
 class Intake:
@@ -208,6 +214,7 @@ class Intake:
         self.cfg = cfg if cfg is not None else TelemetryConfig()
         self.staleness = Staleness(self.cfg.stale_s, self.cfg.land_s)
         self.altitude = AltitudeFilter(self.cfg.altitude)
+        self.pad_track = PadVelocityFilter(self.cfg.pad_track)
         self.vehicle: VehicleState | None = None
         self.target: TargetState | None = None
         self.duplicates = 0
@@ -238,6 +245,9 @@ class Intake:
             self.duplicates += 1
             return False
         self.target = t
+        v = self.vehicle
+        if v is not None:
+            self.pad_track.update(t.t_s, t.pad_rel_heading_m, v.yaw_rad, v.vel_ned_mps)
         return True
 
     def snapshot(self, now_s: float) -> Snapshot:
@@ -251,4 +261,5 @@ class Intake:
             stale, land = stale or t_stale, land or t_land
         accel = v.accel_up_mps2 if v is not None else 0.0
         alt = self.altitude.extrapolate(v_age, accel) if v is not None else math.nan
-        return Snapshot(v, t, alt, v_age, t_age, stale, land, self.altitude.vz_up_mps)
+        return Snapshot(v, t, alt, v_age, t_age, stale, land, self.altitude.vz_up_mps,
+                        self.pad_track.pad_vel_ned_mps)

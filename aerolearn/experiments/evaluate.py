@@ -9,7 +9,8 @@ starts in calm air (``tests/aerolearn/experiments/test_evaluate.py``), and
 ``tools/bench_evaluate.py`` times one against the other.
 
 What the actors see is the *truth* — pad relative to the vehicle in its heading frame, yaw,
-height above the surface below, velocity — not the daemon's camera and altitude filter:
+height above the surface below, velocity, the pad's velocity — not the daemon's camera,
+altitude filter and pad-velocity filter:
 this measures the control law over many starts, not the sensing. The policy flies its
 deterministic forward pass (dropout off) unless ``mc_samples`` asks for the MC-dropout mean.
 """
@@ -28,7 +29,7 @@ from numpy.typing import NDArray
 from aerolearn.control import BASELINES, ControlInput, LandingController
 from aerolearn.core.types import LandingOutcome, StartPose, VehicleState, VelocityCommand
 from aerolearn.daemon.envelope import EnvelopeConfig, apply_envelope
-from aerolearn.learning.features import FeatureSpec
+from aerolearn.learning.features import FeatureSpec, state_matrix
 from aerolearn.learning.policy import Model
 from sitl.batched import BatchedSim
 from sitl.physics.plant import ARRAY
@@ -49,6 +50,7 @@ class Observations:
     altitude_m: Arr  # (N,) CG above the surface below
     pos_ned_m: Arr  # (N, 3)
     vel_ned_mps: Arr  # (N, 3)
+    pad_vel_ned_mps: Arr | None = None  # (N, 2) the pad's world velocity (velocity features)
 
 
 Actor = Callable[[Observations, float], Arr]  # observations, dt -> (N, 4) commands
@@ -68,9 +70,11 @@ class Fleet(Protocol):
 
 
 def _observations(t_s: float, state: Arr, yaw: Arr, rel: Arr,
-                  pad: tuple[float, float, float, float]) -> Observations:
+                  pad: tuple[float, float, float, float],
+                  pad_vel_ne_mps: tuple[float, float]) -> Observations:
     alt = -state[:, 2] - surface_height(ARRAY, state[:, 0], state[:, 1], pad)
-    return Observations(t_s, rel, yaw, alt, state[:, 0:3], state[:, 3:6])
+    pad_vel = np.broadcast_to(np.asarray(pad_vel_ne_mps, np.float64), (state.shape[0], 2))
+    return Observations(t_s, rel, yaw, alt, state[:, 0:3], state[:, 3:6], pad_vel)
 
 
 
@@ -92,7 +96,8 @@ class BatchedFleet:
 
     def observe(self) -> Observations:
         s = self.sim
-        return _observations(s.t_s, s.state, s.yaw_rad, s.pad_rel_heading_m(), s.pad_surface)
+        return _observations(s.t_s, s.state, s.yaw_rad, s.pad_rel_heading_m(), s.pad_surface,
+                             s.pad_vel_ne_mps)
 
     def command(self, cmd: Arr) -> None:
         self.sim.set_velocity_setpoints(cmd)
@@ -125,7 +130,8 @@ class ScalarFleet:
         return Observations(
             self.sims[0].t_s, np.array([t.pad_rel_heading_m for t in truths]),
             np.array([t.yaw_rad for t in truths]), np.array([t.altitude_m for t in truths]),
-            np.array([t.pos_ned_m for t in truths]), np.array([t.vel_ned_mps for t in truths]))
+            np.array([t.pos_ned_m for t in truths]), np.array([t.vel_ned_mps for t in truths]),
+            np.array([t.pad_vel_ned_mps[:2] for t in truths]))
 
     def command(self, cmd: Arr) -> None:
         for sim, row, done in zip(self.sims, cmd, self.done, strict=True):
@@ -142,15 +148,10 @@ class ScalarFleet:
 
 
 def policy_inputs(obs: Observations, spec: FeatureSpec) -> Arr:
-    """The daemon's state vector (:func:`aerolearn.learning.features.state_vector`), batched."""
-    cols: list[Arr] = [obs.pad_rel_heading_m[:, 0], obs.pad_rel_heading_m[:, 1]]
-    if spec.yaw_encoding == "sincos":
-        cols += [np.sin(obs.yaw_rad), np.cos(obs.yaw_rad)]
-    elif spec.yaw_encoding == "raw":
-        wrapped = np.remainder(obs.yaw_rad + math.pi, 2 * math.pi) - math.pi
-        cols.append(np.where(wrapped == -math.pi, math.pi, wrapped))
-    cols.append(obs.altitude_m)
-    return np.stack(cols, axis=1)
+    """The daemon's state vector (:func:`aerolearn.learning.features.state_vector`), batched;
+    the pad's velocity is the truth here, where the daemon has its camera-track estimate."""
+    return state_matrix(obs.pad_rel_heading_m, obs.yaw_rad, obs.altitude_m, spec,
+                        obs.vel_ned_mps, obs.pad_vel_ned_mps)
 
 
 def policy_actor(model: Model, spec: FeatureSpec,

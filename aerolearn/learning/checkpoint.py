@@ -128,6 +128,7 @@ def _metadata(ckpt: Checkpoint, sha256: str) -> dict[str, Any]:
         "policy_config": {**dataclasses.asdict(cfg), "hidden": list(cfg.hidden)},
         "feature_spec": {
             "yaw_encoding": ckpt.spec.yaw_encoding,
+            "velocity": ckpt.spec.velocity,
             "input_names": list(ckpt.spec.input_names),
             "output_names": list(ckpt.spec.output_names),
         },
@@ -194,6 +195,7 @@ def _read_meta(path: Path) -> dict[str, Any]:
 def _check_compatible(
     path: Path, meta: Mapping[str, Any], expected: PolicyConfig, spec: FeatureSpec
 ) -> None:
+    _check_features(path, meta["feature_spec"], spec)  # first: it names the keys to change
     want = {**expected.architecture(), "n_inputs": spec.n_inputs, "n_outputs": 4}
     have = meta["architecture"]
     if have != want:
@@ -201,14 +203,23 @@ def _check_compatible(
             str(path),
             f"incompatible architecture: checkpoint has {have}, configuration expects {want}",
         )
-    have_spec = meta["feature_spec"]
-    if have_spec.get("yaw_encoding") != spec.yaw_encoding or have_spec.get("input_names") != list(
+
+
+def _check_features(path: Path, have_spec: Mapping[str, Any], spec: FeatureSpec) -> None:
+    """The checkpoint's inputs must be the configured ones (a checkpoint from before the
+    velocity features has none)."""
+    have_vel = have_spec.get("velocity", "none")
+    have_yaw = have_spec.get("yaw_encoding")
+    names = have_spec.get("input_names")
+    if have_yaw == spec.yaw_encoding and have_vel == spec.velocity and names == list(
         spec.input_names
     ):
-        raise CheckpointError(
-            str(path), f"incompatible feature spec: checkpoint has {have_spec}, configuration "
-            f"expects yaw_encoding={spec.yaw_encoding!r}, inputs {list(spec.input_names)}",
-        )
+        return
+    raise CheckpointError(
+        str(path), f"incompatible features: trained with yaw_encoding={have_yaw!r}, "
+        f"velocity={have_vel!r} (inputs {names}), but [features] here is {spec.describe()} (inputs "
+        f"{list(spec.input_names)}): set [features] to the checkpoint's, or train a new policy",
+    )
 
 
 def _read_weights(path: Path, meta: Mapping[str, Any]) -> PolicyWeights:

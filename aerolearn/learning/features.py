@@ -18,6 +18,28 @@ headings the yaw input acts as a demonstration identifier the network latches on
 centre with sin/cos yaw and 19 cm without, R.A.I. 23 vs 11 cm, and the adapted policy
 landed on the moving pad 9/12 vs 10/12). A pad towed in a fixed world direction does make
 yaw informative; choose per task.
+
+Velocity (``[features] velocity``, beyond the paper; ``"none"`` keeps its inputs). The
+simulated demonstrator (``sitl/pilot``) steers on more than the paper's inputs:
+
+=============================  ===========================  ===============================
+quantity (heading frame)       demonstrator (perceived)     policy input
+=============================  ===========================  ===============================
+pad position x, y              yes (led by ``lead_s``)      always
+height / altitude              yes                          always (altitude filter)
+yaw                            yes (holds its heading)      ``yaw_encoding``
+pad velocity rel. to vehicle   yes (lead of the position)   ``pad_relative`` / ``both``
+pad velocity (world)           yes (fed forward)            ``both`` (= relative + vehicle)
+vehicle velocity               yes (inside the above)       ``vehicle`` / ``both``
+=============================  ===========================  ===============================
+
+``"vehicle"`` adds the vehicle's velocity in the heading frame (forward, right, down;
+telemetry). ``"pad_relative"`` adds the pad's velocity relative to the vehicle in the
+heading frame (forward, right): the pad's world velocity (estimated from the camera track
+by :class:`aerolearn.daemon.pad_track.PadVelocityFilter`, the truth in
+:mod:`aerolearn.experiments.evaluate`) minus the vehicle's. ``"both"`` adds both; their
+sum is the pad's own velocity, which the demonstrator feeds forward. :func:`state_vector`
+(one tick) and :func:`state_matrix` (a batch) are the only places these vectors are built.
 """
 
 from __future__ import annotations
@@ -27,9 +49,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+from numpy.typing import NDArray
+
 from aerolearn.core.config import check_choice
 
 YawEncoding = Literal["sincos", "raw", "none"]
+VelocityFeatures = Literal["none", "vehicle", "pad_relative", "both"]
+VELOCITY_CHOICES: tuple[str, ...] = ("none", "vehicle", "pad_relative", "both")
+VEHICLE_VELOCITY_NAMES = ("vel_forward_mps", "vel_right_mps", "vel_down_mps")
+PAD_VELOCITY_NAMES = ("pad_rel_vel_forward_mps", "pad_rel_vel_right_mps")
+NAN2: tuple[float, float] = (math.nan, math.nan)
+NAN3: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+Arr = NDArray[np.float64]
 
 OUTPUT_NAMES: tuple[str, str, str, str] = ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
 """Policy output axes, in order; same order as VelocityCommand.as_tuple()."""
@@ -42,15 +74,33 @@ class FeatureSpec:
     """Which inputs the policy sees and how they are encoded."""
 
     yaw_encoding: YawEncoding = "none"
+    velocity: VelocityFeatures = "none"
 
     def __post_init__(self) -> None:
         check_choice("yaw_encoding", self.yaw_encoding, ("sincos", "raw", "none"))
+        check_choice("velocity", self.velocity, VELOCITY_CHOICES)
+
+    @property
+    def vehicle_velocity(self) -> bool:
+        """The vehicle's heading-frame velocity is an input."""
+        return self.velocity in ("vehicle", "both")
+
+    @property
+    def pad_velocity(self) -> bool:
+        """The pad's heading-frame velocity relative to the vehicle is an input."""
+        return self.velocity in ("pad_relative", "both")
+
+    def describe(self) -> str:
+        """The spec as its config keys say it, e.g. ``yaw_encoding='none', velocity='both'``."""
+        return f"yaw_encoding={self.yaw_encoding!r}, velocity={self.velocity!r}"
 
     @property
     def input_names(self) -> tuple[str, ...]:
         """Names of the state-vector entries, in order (units in the names)."""
         yaw = {"sincos": ("yaw_sin", "yaw_cos"), "raw": ("yaw_rad",), "none": ()}[self.yaw_encoding]
-        return ("pad_x_forward_m", "pad_y_right_m", *yaw, "altitude_m")
+        veh = VEHICLE_VELOCITY_NAMES if self.vehicle_velocity else ()
+        pad = PAD_VELOCITY_NAMES if self.pad_velocity else ()
+        return ("pad_x_forward_m", "pad_y_right_m", *yaw, "altitude_m", *veh, *pad)
 
     @property
     def n_inputs(self) -> int:
@@ -67,22 +117,73 @@ def wrap_angle_rad(angle_rad: float) -> float:
     return math.pi if wrapped == -math.pi else wrapped
 
 
+def to_heading(north: float, east: float, yaw_rad: float) -> tuple[float, float]:
+    """A world (north, east) vector in the heading frame (forward, right)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * north + s * east, -s * north + c * east
+
+
 def state_vector(
     pad_rel_heading_m: Sequence[float],
     yaw_rad: float,
     altitude_m: float,
     spec: FeatureSpec = FeatureSpec(),  # noqa: B008 - frozen, immutable default
+    vel_ned_mps: Sequence[float] = NAN3,
+    pad_vel_ned_mps: Sequence[float] = NAN2,
 ) -> tuple[float, ...]:
     """The policy input for one tick, in the order of ``spec.input_names``.
 
     ``pad_rel_heading_m`` is (x forward, y right[, z down]) as in TargetState; z is not
-    an input (the paper uses the altitude estimate instead). Non-finite values pass
+    an input (the paper uses the altitude estimate instead). ``vel_ned_mps`` is the
+    vehicle's velocity (telemetry) and ``pad_vel_ned_mps`` the pad's (north, east[, down])
+    world velocity; each is read only if ``spec`` asks for it. Non-finite values pass
     through as NaN: the tick path (envelope) turns a NaN action into a hold.
     """
     if len(pad_rel_heading_m) not in (2, 3):
         raise ValueError(f"pad_rel_heading_m must have 2 or 3 entries, got {pad_rel_heading_m!r}")
     x_m, y_m = float(pad_rel_heading_m[0]), float(pad_rel_heading_m[1])
-    return (x_m, y_m, *_yaw_features(float(yaw_rad), spec.yaw_encoding), float(altitude_m))
+    yaw = float(yaw_rad)
+    out = (x_m, y_m, *_yaw_features(yaw, spec.yaw_encoding), float(altitude_m))
+    if spec.velocity == "none":
+        return out
+    vn, ve, vd = (float(v) for v in vel_ned_mps[:3])
+    if spec.vehicle_velocity:
+        out = (*out, *to_heading(vn, ve, yaw), vd)
+    if spec.pad_velocity:
+        out = (*out, *to_heading(float(pad_vel_ned_mps[0]) - vn,
+                                 float(pad_vel_ned_mps[1]) - ve, yaw))
+    return out
+
+
+def state_matrix(pad_rel_heading_m: Arr, yaw_rad: Arr, altitude_m: Arr,
+                 spec: FeatureSpec, vel_ned_mps: Arr | None = None,
+                 pad_vel_ned_mps: Arr | None = None) -> Arr:
+    """:func:`state_vector` for N rows at once: (N, ``spec.n_inputs``).
+
+    ``pad_rel_heading_m`` (N, 2 or 3), ``yaw_rad`` and ``altitude_m`` (N,),
+    ``vel_ned_mps`` (N, 3), ``pad_vel_ned_mps`` (N, 2 or 3); the velocities are needed
+    only when ``spec`` uses them.
+    """
+    rel, yaw = np.asarray(pad_rel_heading_m, np.float64), np.asarray(yaw_rad, np.float64)
+    cols: list[Arr] = [rel[:, 0], rel[:, 1]]
+    if spec.yaw_encoding == "sincos":
+        cols += [np.sin(yaw), np.cos(yaw)]
+    elif spec.yaw_encoding == "raw":
+        wrapped = np.remainder(yaw + math.pi, 2 * math.pi) - math.pi
+        cols.append(np.where(wrapped == -math.pi, math.pi, wrapped))
+    cols.append(np.asarray(altitude_m, np.float64))
+    if spec.velocity != "none":
+        if vel_ned_mps is None or (spec.pad_velocity and pad_vel_ned_mps is None):
+            raise ValueError(f"features {spec.describe()} need the velocities")
+        v = np.asarray(vel_ned_mps, np.float64)
+        c, s = np.cos(yaw), np.sin(yaw)
+        if spec.vehicle_velocity:
+            cols += [c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]]
+        if spec.pad_velocity:
+            p = np.asarray(pad_vel_ned_mps, np.float64)
+            dn, de = p[:, 0] - v[:, 0], p[:, 1] - v[:, 1]
+            cols += [c * dn + s * de, -s * dn + c * de]
+    return np.stack(cols, axis=1)
 
 
 def _yaw_features(yaw_rad: float, encoding: YawEncoding) -> tuple[float, ...]:

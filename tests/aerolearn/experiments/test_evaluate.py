@@ -60,6 +60,29 @@ def test_policy_inputs_match_the_daemons_state_vector() -> None:
             np.testing.assert_allclose(rows[i], ref, rtol=0, atol=1e-12)
 
 
+def test_velocity_inputs_agree_between_the_batched_and_serial_fleets() -> None:
+    """On a moving pad after 1 s of flight: both fleets give the pad's true velocity and the
+    same velocity inputs (the pad-relative ones = pad velocity − vehicle velocity)."""
+    moving = PadConfig(motion="line", speed_mps=0.5, heading_rad=0.7)
+    starts = ring_starts(5, 4)
+    spec = FeatureSpec(velocity="both")
+    fleets = (BatchedFleet(CALM, starts, 0, moving), ScalarFleet(CALM, starts, 0, moving))
+    for f in fleets:
+        for _ in range(50):
+            f.command(np.tile([0.5, 0.2, 0.1, 0.0], (4, 1)))
+            f.step(0.02)
+    b, s = (f.observe() for f in fleets)
+    assert b.pad_vel_ned_mps is not None
+    np.testing.assert_allclose(b.pad_vel_ned_mps, [[0.5 * math.cos(0.7), 0.5 * math.sin(0.7)]] * 4)
+    xb, xs = policy_inputs(b, spec), policy_inputs(s, spec)
+    np.testing.assert_allclose(xb, xs, atol=1e-6)
+    assert np.abs(xb[:, 3]).max() > 0.1  # the vehicles really move
+    for i in range(4):
+        ref = state_vector(b.pad_rel_heading_m[i], b.yaw_rad[i], b.altitude_m[i], spec,
+                           b.vel_ned_mps[i], b.pad_vel_ned_mps[i])
+        np.testing.assert_allclose(xb[i], ref, atol=1e-12)
+
+
 @pytest.mark.parametrize("who", ["policy", "pid"])
 def test_batched_outcomes_agree_with_the_serial_path(model: Model, who: str) -> None:
     """Same starts, same actor, same envelope: outcomes equal to 1e-6 m (rounding only)."""

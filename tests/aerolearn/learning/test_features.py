@@ -2,12 +2,19 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from aerolearn.core.config import from_mapping
 from aerolearn.core.errors import ConfigError
 from aerolearn.core.types import VelocityCommand
-from aerolearn.learning.features import OUTPUT_NAMES, FeatureSpec, state_vector, wrap_angle_rad
+from aerolearn.learning.features import (
+    OUTPUT_NAMES,
+    FeatureSpec,
+    state_matrix,
+    state_vector,
+    wrap_angle_rad,
+)
 
 
 def test_sincos_has_five_named_inputs() -> None:
@@ -79,3 +86,56 @@ def test_yaw_encoding_none_drops_yaw() -> None:
     a = state_vector((0.5, -0.2, 1.0), 0.3, 1.2, spec)
     b = state_vector((0.5, -0.2, 1.0), -2.9, 1.2, spec)
     assert a == b == (0.5, -0.2, 1.2)
+
+
+def test_velocity_features_extend_the_paper_inputs_in_a_fixed_order() -> None:
+    base = ("pad_x_forward_m", "pad_y_right_m", "altitude_m")
+    veh = ("vel_forward_mps", "vel_right_mps", "vel_down_mps")
+    pad = ("pad_rel_vel_forward_mps", "pad_rel_vel_right_mps")
+    assert FeatureSpec().velocity == "none" and FeatureSpec().input_names == base
+    assert FeatureSpec(velocity="vehicle").input_names == (*base, *veh)
+    assert FeatureSpec(velocity="pad_relative").input_names == (*base, *pad)
+    assert FeatureSpec(velocity="both").input_names == (*base, *veh, *pad)
+    assert FeatureSpec("sincos", "both").n_inputs == 10
+    with pytest.raises(ConfigError, match=r"features.velocity"):
+        from_mapping(FeatureSpec, {"velocity": "pad"}, prefix="features")
+
+
+def test_velocity_features_are_in_the_heading_frame() -> None:
+    """Heading east (yaw π/2): the vehicle flying north at 1 m/s moves left (-right) at
+    1 m/s; the pad driving east at 0.5 m/s is, relative to the vehicle, 0.5 m/s ahead and
+    1 m/s to the right."""
+    yaw = math.pi / 2
+    x = state_vector((1.0, 0.5, 0.9), yaw, 2.0, FeatureSpec(velocity="both"),
+                     vel_ned_mps=(1.0, 0.0, 0.2), pad_vel_ned_mps=(0.0, 0.5))
+    assert x[:3] == (1.0, 0.5, 2.0)
+    np.testing.assert_allclose(x[3:], (0.0, -1.0, 0.2, 0.5, 1.0), atol=1e-12)
+    veh_only = state_vector((1.0, 0.5), yaw, 2.0, FeatureSpec(velocity="vehicle"),
+                            vel_ned_mps=(1.0, 0.0, 0.2))
+    np.testing.assert_allclose(veh_only[3:], (0.0, -1.0, 0.2), atol=1e-12)
+    # the paper's inputs ignore velocities entirely, given or not
+    assert state_vector((1.0, 0.5), yaw, 2.0, FeatureSpec(), (9.0, 9.0, 9.0)) == (1.0, 0.5, 2.0)
+
+
+def test_state_matrix_equals_state_vector_row_by_row() -> None:
+    rng = np.random.default_rng(4)
+    n = 7
+    rel, yaw, alt = rng.normal(size=(n, 3)), rng.uniform(-4, 4, n), rng.uniform(0, 3, n)
+    vel, padv = rng.normal(size=(n, 3)), rng.normal(size=(n, 2))
+    for yaw_enc in ("none", "sincos", "raw"):
+        for vel_enc in ("none", "vehicle", "pad_relative", "both"):
+            spec = FeatureSpec(yaw_enc, vel_enc)  # type: ignore[arg-type]
+            m = state_matrix(rel, yaw, alt, spec, vel, padv)
+            assert m.shape == (n, spec.n_inputs)
+            for i in range(n):
+                ref = state_vector(rel[i], yaw[i], alt[i], spec, vel[i], padv[i])
+                np.testing.assert_allclose(m[i], ref, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="need the velocities"):
+        state_matrix(rel, yaw, alt, FeatureSpec(velocity="pad_relative"), vel)
+
+
+def test_unknown_pad_velocity_passes_through_as_nan() -> None:
+    """Before the first camera fix the filter has no velocity: NaN, which the tick holds."""
+    x = state_vector((1.0, 0.5), 0.0, 2.0, FeatureSpec(velocity="pad_relative"),
+                     vel_ned_mps=(0.1, 0.0, 0.0))
+    assert all(math.isnan(v) for v in x[3:])
