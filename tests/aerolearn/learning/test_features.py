@@ -1,6 +1,7 @@
 """Policy input/output vectors: encodings, wrap-around, validation."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -139,3 +140,24 @@ def test_unknown_pad_velocity_passes_through_as_nan() -> None:
     x = state_vector((1.0, 0.5), 0.0, 2.0, FeatureSpec(velocity="pad_relative"),
                      vel_ned_mps=(0.1, 0.0, 0.0))
     assert all(math.isnan(v) for v in x[3:])
+
+
+def test_offline_training_refuses_a_dataset_of_another_feature_set(tmp_path: Path) -> None:
+    """sincos yaw and pad-relative velocity both give 5 inputs: the recorded names decide."""
+    from aerolearn.commands import load_buffer
+    from aerolearn.core.errors import AerolearnError
+    from aerolearn.core.types import EpisodeKind, Sample, Source
+    from aerolearn.data.recorder import Recorder
+
+    recorded = FeatureSpec("sincos")
+    with Recorder.open(tmp_path, recorded.n_inputs, state_names=recorded.input_names) as rec:
+        rec.begin_episode(EpisodeKind.DEMONSTRATION)
+        for k in range(5):
+            rec.record(Sample(0.02 * k, 0, k, EpisodeKind.DEMONSTRATION, Source.HUMAN,
+                              (1.0, 0.0, 0.0, 1.0, 2.0), (0.1, 0.0, 0.2, 0.0)))
+        rec.end_episode(None)
+    assert len(load_buffer(tmp_path, 5, recorded.input_names)) == 5
+    vel = FeatureSpec(velocity="pad_relative")
+    assert vel.n_inputs == recorded.n_inputs
+    with pytest.raises(AerolearnError, match="pad_rel_vel_forward_mps.*velocity"):
+        load_buffer(tmp_path, vel.n_inputs, vel.input_names)
