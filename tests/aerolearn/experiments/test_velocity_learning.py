@@ -3,11 +3,12 @@
 Both policies learn from the same 6 demonstrations on a pad towed at 0.25 m/s (the session
 machinery, lockstep SITL, seed 0: deterministic, and the pilot does not depend on the
 policy, so the demonstrations are the same ticks) and fly the same 4 starts. Measured
-(this reduced protocol, seeds 0 and 1): with ``velocity = "both"`` every one of the 8
-landings ended closer to the pad centre than with the paper's inputs (mean 122 vs 160 cm
-on seed 0, 17 vs 71 cm on seed 1); ``"pad_relative"`` alone did not help (seed 0: all 4
-farther) — the demonstrator feeds the pad's *own* velocity forward, which is the sum of
-the two. The test asserts the paired comparison on seed 0 with one start's slack.
+with this reduced protocol on seeds 0-3: with ``velocity = "both"`` 14 of the 16 landings
+ended closer to the pad centre than with the paper's inputs (mean r 50 vs 84 cm; on the
+pad 11/16 vs 8/16; seed 0: 122 vs 160 cm, all 4 closer; seed 3 only 2 of 4 closer);
+``"pad_relative"`` alone did not help (seed 0: all 4 farther) — the demonstrator feeds
+the pad's *own* velocity forward, which is the sum of the two. The test asserts the paired
+comparison on seed 0 with one start's slack.
 """
 
 from __future__ import annotations
