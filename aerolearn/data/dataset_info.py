@@ -164,7 +164,8 @@ def pool_why(parts: list[WhySummary]) -> WhySummary:
         telemetry_age=AgeStats.pooled([w.telemetry_age for w in parts]),
         pad_obs_age=AgeStats.pooled([w.pad_obs_age for w in parts]),
         gamepad_disconnected_ticks=sum(w.gamepad_disconnected_ticks for w in parts),
-        trigger_ticks=sum(w.trigger_ticks for w in parts))
+        trigger_ticks=sum(w.trigger_ticks for w in parts),
+        takeovers=tuple(t for w in parts for t in w.takeovers))
 
 
 def _clamps_text(w: WhySummary) -> str:
@@ -200,7 +201,19 @@ def episode_why_line(r: EpisodeRecord) -> str:
         return f"{head}: why not recorded (written before format 2)"
     return (f"{head}: holds {reasons_text(w.hold_reasons)}; clamps {_clamps_text(w)}; "
             f"deadline misses {w.deadline_misses}; telemetry age {_age_text(w.telemetry_age)}, "
-            f"pad age {_age_text(w.pad_obs_age)} (mean/max)")
+            f"pad age {_age_text(w.pad_obs_age)} (mean/max){_takeover_text(w)}")
+
+
+def _takeover_text(w: WhySummary) -> str:
+    """``; takeovers 2 (cued 1: t=3.2 s 3 LEDs + buzzer; t=8.0 s no cue)`` or ""."""
+    if not w.takeovers:
+        return ""
+    each = "; ".join(
+        f"t={t:.1f} s " + (f"{leds} LED{'s' if leds != 1 else ''}" if leds else "")
+        + (" + buzzer" if buzz and leds else "buzzer" if buzz else "")
+        + ("" if leds or buzz else "no cue")
+        for t, leds, buzz in w.takeovers)
+    return f"; takeovers {len(w.takeovers)} (cued {w.cued_takeovers}: {each})"
 
 
 def why_lines(records: tuple[EpisodeRecord, ...]) -> list[str]:
@@ -213,6 +226,9 @@ def why_lines(records: tuple[EpisodeRecord, ...]) -> list[str]:
     lines = [f"  hold reasons: {reasons_text(t.hold_reasons)} ({t.hold_ticks} ticks)"]
     lines.append(f"  envelope clamps: {_clamps_text(t)}; inference deadline misses: "
                  f"{t.deadline_misses}")
+    if t.takeovers:
+        lines.append(f"  takeovers: {len(t.takeovers)}, {t.cued_takeovers} with a cue on "
+                     "(LEDs or buzzer at the tick before)")
     lines.append(f"  telemetry age: {_age_text(t.telemetry_age)}; pad estimate age: "
                  f"{_age_text(t.pad_obs_age)} (mean/max over the ticks that had it)")
     if old:

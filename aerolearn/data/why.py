@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from aerolearn.core.types import EnvelopeClamp, HoldReason, Source
+from aerolearn.core.types import EnvelopeClamp, EpisodeKind, HoldReason, Source
 from aerolearn.data.buffer import SampleColumns
 
 # column, SampleColumns field, arrow type (all scalar)
@@ -122,6 +122,12 @@ class WhySummary:
     pad_obs_age: AgeStats = AgeStats()
     gamepad_disconnected_ticks: int = 0
     trigger_ticks: int = 0
+    takeovers: tuple[tuple[float, int, bool], ...] = ()  # (t_s, LEDs, buzzer) cued before
+
+    @property
+    def cued_takeovers(self) -> int:
+        """Takeovers with a cue on (any LED or the buzzer) at the tick before."""
+        return sum(1 for _, leds, buzz in self.takeovers if leds or buzz)
 
     @staticmethod
     def of(cols: SampleColumns) -> WhySummary:
@@ -142,6 +148,7 @@ class WhySummary:
             gamepad_disconnected_ticks=int(np.count_nonzero(~cols.gamepad_connected))
             if recorded else 0,
             trigger_ticks=int(np.count_nonzero(cols.gamepad_trigger)),
+            takeovers=takeovers_of(cols),
         )
 
     @property
@@ -159,6 +166,7 @@ class WhySummary:
             "pad_obs_age": self.pad_obs_age.to_json(),
             "gamepad_disconnected_ticks": self.gamepad_disconnected_ticks,
             "trigger_ticks": self.trigger_ticks,
+            "takeovers": [[_num(t), leds, buzz] for t, leds, buzz in self.takeovers],
         }
 
     @staticmethod
@@ -176,7 +184,20 @@ class WhySummary:
             pad_obs_age=AgeStats.from_json(d["pad_obs_age"]),
             gamepad_disconnected_ticks=int(d.get("gamepad_disconnected_ticks", 0)),
             trigger_ticks=int(d.get("trigger_ticks", 0)),
+            takeovers=tuple((_float(t), int(leds), bool(buzz))
+                            for t, leds, buzz in d.get("takeovers", ())),
         )
+
+
+def takeovers_of(cols: SampleColumns) -> tuple[tuple[float, int, bool], ...]:
+    """Every tick where the human took authority in a non-demonstration episode (the
+    previous tick was not HUMAN), with the cue the operator saw then: the LEDs and buzzer
+    of the tick before. Says whether a cue was active at each intervention (issue 13)."""
+    human = cols.source == int(Source.HUMAN)
+    auto = cols.kind != int(EpisodeKind.DEMONSTRATION)
+    idx = np.flatnonzero(human[1:] & ~human[:-1] & auto[1:]) + 1
+    return tuple((float(cols.t_s[i]), int(cols.cue_leds[i - 1]), bool(cols.cue_buzzer[i - 1]))
+                 for i in idx)
 
 
 _REASONS = frozenset(int(r) for r in HoldReason)

@@ -196,3 +196,35 @@ def test_a_format_1_dataset_still_loads_and_is_continued(
     assert f"holds stale_pad {new[HoldReason.STALE_PAD]}" in eps[1]
     assert "1 episodes written before format 2: why not recorded" in text
     assert f"({sum(new.values())} ticks)" in text  # the totals count only the new episode
+
+
+def test_each_takeover_records_the_cue_the_operator_saw_before_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 13 item 6: at every takeover, whether a cue was active and which (the LEDs and
+    buzzer of the tick before); episodes.jsonl keeps them and dataset info prints them."""
+    plan = {5: (0, False), 20: (3, True), 40: (0, False)}  # takeover tick -> cue before it
+    ticks = []
+    for f in range(60):
+        human = any(k <= f < k + 8 for k in plan)
+        before = next((c for k, c in plan.items() if f == k - 1), (0, False))
+        ticks.append(Sample(
+            t_s=0.02 * f, episode_index=0, frame_index=f, kind=EpisodeKind.AUTONOMOUS,
+            source=Source.HUMAN if human else Source.POLICY, state=(0.0, 0.0, 1.0),
+            action=(0.0,) * 4, cue_leds=before[0], cue_buzzer=before[1],
+            gamepad_connected=True, gamepad_trigger=human, gamepad_age_s=0.02,
+            telemetry_age_s=0.01, pad_obs_age_s=0.03,
+            authority=int(Authority.HUMAN if human else Authority.AUTO)))
+    with Recorder.open(tmp_path, DIM) as rec:
+        rec.begin_episode(EpisodeKind.AUTONOMOUS, EpisodeMeta(wall_start_unix_s=WALL))
+        for s in ticks:
+            rec.record(s)
+        rec.end_episode(OUT)
+    (r,) = read_episodes_jsonl(tmp_path / "meta" / "episodes.jsonl")[0]
+    assert r.why is not None
+    assert [(round(t, 2), leds, buzz) for t, leds, buzz in r.why.takeovers] == [
+        (0.1, 0, False), (0.4, 3, True), (0.8, 0, False)]
+    assert r.why.cued_takeovers == 1
+    assert cmd_dataset_info(str(tmp_path)) == 0
+    text = capsys.readouterr().out
+    assert "takeovers 3 (cued 1: t=0.1 s no cue; t=0.4 s 3 LEDs + buzzer; t=0.8 s no cue)" in text
+    assert "takeovers: 3, 1 with a cue on" in text
