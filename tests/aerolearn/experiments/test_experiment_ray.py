@@ -1,7 +1,9 @@
 """The paper experiment on Ray (issue 13, item 1): a reduced 2-seed run serially and as Ray
 tasks on a local Ray gives the same seed folders, byte for byte, except the wall-clock
-fields (``done.json`` wall_s, a policy's created_unix_s and fit_wall_s); resuming per task;
-Ctrl-C; bad flags.
+fields (``done.json`` wall_s, a policy's created_unix_s and fit_wall_s, an episode's
+wall_start_unix_s in its Parquet and flight-log metadata and meta/*.jsonl, and so a file's
+sha256 there; the ticks and flight-log messages are compared byte for byte); resuming per
+task; Ctrl-C; bad flags.
 
 The lockstep runs are deterministic (same seeds, one torch/BLAS thread everywhere), so the
 comparison is exact: Parquet ticks, episode hashes, weights, tables. The wall-clock fields
@@ -21,6 +23,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from aerolearn.cli import main
@@ -32,6 +36,7 @@ pytest.importorskip("ray", reason="the [ray] extra is not installed")  # CI inst
 
 ROOT = Path(__file__).resolve().parents[3]
 WALL_CLOCK = {"done.json": ("wall_s",), "meta.json": ("created_unix_s", "fit_wall_s")}
+EPISODE_WALL = ("wall_start_unix_s", "sha256")  # an episode's start, and so its file's hash
 FIT_TIME = re.compile(r" in \d+\.\d s:")  # "trained 3 epochs on 1328 samples in 0.1 s: …"
 
 
@@ -50,7 +55,40 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return serial, on_ray
 
 
+def _parquet_without_wall_clock(data: bytes) -> bytes:
+    """The ticks as Arrow IPC bytes (NaN-exact), the metadata without the wall-clock keys."""
+    table = pq.read_table(io.BytesIO(data))
+    meta = dict(table.schema.metadata or {})
+    for k, v in meta.items():
+        if v.startswith(b"{"):
+            doc = json.loads(v)
+            meta[k] = json.dumps({x: y for x, y in doc.items() if x not in EPISODE_WALL}).encode()
+    sink = pa.BufferOutputStream()
+    table = table.replace_schema_metadata(meta)
+    with pa.ipc.new_stream(sink, table.schema) as w:
+        w.write_table(table)
+    return bytes(sink.getvalue().to_pybytes())
+
+
+def _mcap_without_wall_clock(data: bytes) -> object:
+    """A flight log's messages (topic, time, bytes) and metadata without the wall clock."""
+    from mcap.reader import make_reader
+
+    reader = make_reader(io.BytesIO(data))
+    messages = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
+    meta = [(r.name, {k: v for k, v in r.metadata.items() if k not in EPISODE_WALL})
+            for r in reader.iter_metadata()]
+    return messages, meta
+
+
 def _drop_wall_clock(name: str, data: bytes) -> object:
+    if name.endswith(".mcap"):
+        return _mcap_without_wall_clock(data)
+    if name.endswith(".parquet"):
+        return _parquet_without_wall_clock(data)
+    if name.endswith(".jsonl"):
+        return [{k: v for k, v in json.loads(line).items() if k not in EPISODE_WALL}
+                for line in data.decode().splitlines() if line.strip()]
     keys = WALL_CLOCK.get(name)
     if keys is None:
         return data
