@@ -3,6 +3,9 @@
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+# headless Chromium for the ground-station view's browser test (npm, pinned by the lock file)
+BROWSER       := tools/browser
+BROWSER_STAMP := $(BROWSER)/node_modules/.installed-stamp
 export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export OMP_NUM_THREADS ?= 1
@@ -19,7 +22,19 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-setup: $(STAMP)
+# Never fails setup: without npm, or if the registry cannot be reached, the browser test
+# skips (with its reason) and everything else runs.
+$(BROWSER_STAMP): $(BROWSER)/package.json $(BROWSER)/package-lock.json
+	@if ! command -v npm >/dev/null 2>&1; then \
+	  echo "setup: npm not found; skipping the headless browser ($(BROWSER)); its test will skip"; \
+	elif npm ci --prefix $(BROWSER) --no-audit --no-fund --loglevel=error; then \
+	  touch $@; \
+	else \
+	  rm -rf $(BROWSER)/node_modules; \
+	  echo "setup: npm ci in $(BROWSER) failed; the browser test will skip"; \
+	fi
+
+setup: $(STAMP) $(BROWSER_STAMP)
 
 run: setup
 	$(VENV)/bin/aerolearn run --config configs/sitl.toml
@@ -46,4 +61,4 @@ bench: setup
 	$(PY) tools/bench_inference.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info $(BROWSER)/node_modules
