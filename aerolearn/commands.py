@@ -220,7 +220,7 @@ def cmd_calibrate(dataset: str, policies: str, config: str) -> int:
     from aerolearn.core.types import EpisodeKind
     from aerolearn.cues.levels import calibrate
     from aerolearn.learning.checkpoint import PolicyStore
-    from aerolearn.learning.uncertainty import MCDropoutEstimator
+    from aerolearn.learning.policy_runtime import make_estimator
 
     cfg = load_settings(config)
     scan = PolicyStore(policies, cfg.policy, cfg.features).latest_good()
@@ -232,7 +232,7 @@ def cmd_calibrate(dataset: str, policies: str, config: str) -> int:
     x, _ = buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])
     if len(x) < 2:
         raise AerolearnError(f"{dataset} has no demonstration samples to calibrate on")
-    est = MCDropoutEstimator(scan.checkpoint.model, version=scan.checkpoint.version)
+    est = make_estimator(scan.checkpoint)
     step = max(1, len(x) // 2000)
     u = est.estimate_batch(x[::step]).uncertainty
     lv = cfg.cue_levels

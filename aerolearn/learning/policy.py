@@ -48,6 +48,10 @@ class PolicyConfig:
     init_gain: float = 1.0  # weight std = init_gain / sqrt(fan_in)
     mc_samples: int = 1000  # T, stochastic passes per estimate
     seed: int = 0
+    # The uncertainty estimator: the paper's MC dropout, or a deep ensemble of
+    # ``ensemble_members`` networks trained with other seeds (aerolearn.learning.ensemble).
+    uncertainty: Literal["mc_dropout", "ensemble"] = "mc_dropout"
+    ensemble_members: int = 5
 
     def __post_init__(self) -> None:
         if not self.hidden:
@@ -62,6 +66,9 @@ class PolicyConfig:
         check_range("mc_samples", self.mc_samples, 2, 1_000_000)
         check_range("init_gain", self.init_gain, None, 10.0, "weight std × sqrt(fan_in)")
         check_range("seed", self.seed, 0, None, "seeds are non-negative")
+        check_choice("uncertainty", self.uncertainty, ("mc_dropout", "ensemble"))
+        check_range("ensemble_members", self.ensemble_members, 2, 64,
+                    "members of the deep ensemble (uncertainty = \"ensemble\")")
 
     def architecture(self) -> dict[str, Any]:
         """The fields a checkpoint must match to be usable (JSON-friendly)."""

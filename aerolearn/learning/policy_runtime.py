@@ -1,6 +1,7 @@
 """The flying policy and its life cycle: load, estimate, retrain, validate, swap.
 
-:class:`PolicyRuntime` owns the MC-dropout estimator the tick uses, the versioned policy
+:class:`PolicyRuntime` owns the estimator the tick uses (MC dropout, or the deep
+ensemble of :mod:`aerolearn.learning.ensemble` per ``[policy] uncertainty``), the versioned policy
 store on disk and the background trainer (a worker process). The daemon's ``trainer``
 task is :meth:`PolicyRuntime.run`: it takes training requests from a queue, trains off
 the event loop, and — only when the new weights are finite and not worse on held-out
@@ -21,6 +22,7 @@ import numpy as np
 
 from aerolearn.core.types import EpisodeKind
 from aerolearn.learning.checkpoint import Checkpoint, DataSummary, PolicyStore
+from aerolearn.learning.ensemble import EnsembleEstimator
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import PolicyConfig
 from aerolearn.learning.trainer import BackgroundTrainer, TrainerConfig
@@ -30,6 +32,19 @@ if TYPE_CHECKING:
     from aerolearn.data.buffer import ReplayBuffer
 
 log = logging.getLogger("aerolearn.policy")
+
+Estimator = MCDropoutEstimator | EnsembleEstimator
+
+
+def make_estimator(ckpt: Checkpoint, previous: Estimator | None = None, *,
+                   pin: bool = True) -> Estimator:
+    """The estimator a checkpoint flies with: its ensemble if it has members (``[policy]
+    uncertainty = "ensemble"``), else MC dropout (sharing ``previous``'s mask bank)."""
+    if ckpt.members:
+        return EnsembleEstimator(ckpt.ensemble, version=ckpt.version, pin=pin)
+    if isinstance(previous, MCDropoutEstimator):
+        return previous.with_model(ckpt.model, ckpt.version)
+    return MCDropoutEstimator(ckpt.model, version=ckpt.version, pin=pin)
 
 
 class LearningSettings(Protocol):
@@ -72,7 +87,7 @@ class PolicyRuntime:
         self.store = PolicyStore(store_dir, cfg.policy, cfg.features)
         self.trainer_cfg: TrainerConfig = cfg.trainer
         self.checkpoint: Checkpoint | None = None
-        self.estimator: MCDropoutEstimator | None = None
+        self.estimator: Estimator | None = None
         self._trainer: BackgroundTrainer | None = None
         self._requests: asyncio.Queue[tuple[ReplayBuffer, int, asyncio.Future[TrainingReport]]]
         self._requests = asyncio.Queue()
@@ -108,16 +123,13 @@ class PolicyRuntime:
 
     async def refresh_masks(self) -> None:
         """New MC-dropout mask bank, drawn off the loop (called between episodes): the MC
-        noise is frozen within an episode, fresh across episodes."""
+        noise is frozen within an episode, fresh across episodes (an ensemble: nothing)."""
         est = self.estimator
         if est is not None:
             await asyncio.to_thread(est.refresh_masks)
 
     def _swap(self, ckpt: Checkpoint) -> None:
-        if self.estimator is None:
-            self.estimator = MCDropoutEstimator(ckpt.model, version=ckpt.version)
-        else:
-            self.estimator = self.estimator.with_model(ckpt.model, ckpt.version)
+        self.estimator = make_estimator(ckpt, self.estimator)
         self.checkpoint = ckpt
 
     async def train_now(self, buffer: ReplayBuffer, epochs: int) -> TrainingReport:
@@ -149,12 +161,14 @@ class PolicyRuntime:
             return TrainingReport(False, f"only {len(x)} human samples", self.version, epochs,
                                   len(x), 0.0)
         init = self.checkpoint.model if self.checkpoint is not None else None
+        init_members = self.checkpoint.members if self.checkpoint is not None else ()
         self._trainings += 1
         seed = self.trainer_cfg.seed + 7919 * self._trainings
         n_demo = len(buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])[0])
         data = DataSummary(n_samples=len(x), n_demonstration=n_demo,
                            n_intervention=len(x) - n_demo, n_episodes=len(buffer.episodes()))
-        out = await self._trainer.train(x, y, init=init, epochs=epochs, seed=seed, data=data)
+        out = await self._trainer.train(x, y, init=init, init_members=init_members,
+                                        epochs=epochs, seed=seed, data=data)
         m = out.metrics
         if not out.accepted or out.checkpoint is None:
             return TrainingReport(False, out.reason, self.version, epochs, len(x), out.wall_s,
@@ -166,7 +180,7 @@ class PolicyRuntime:
                               m.train_loss_first, m.train_loss_last, m.val_loss)
 
     def uncertainties(self, states: np.ndarray, max_states: int = 1500) -> np.ndarray:
-        """MC-dropout uncertainty of the current policy on (a subsample of) ``states``."""
+        """The current estimator's uncertainty on (a subsample of) ``states``."""
         if self.estimator is None or len(states) == 0:
             return np.empty(0)
         step = max(1, len(states) // max_states)

@@ -17,6 +17,12 @@ NaN data or loss, worse weights, worker death, timeout — comes back as
 A dead, hung or cancelled worker is killed and a fresh one spawned (it warms up while the
 caller carries on; the next ``train`` waits for it).
 
+With ``[policy] uncertainty = "ensemble"`` the worker fits K = ``ensemble_members`` members
+in the same job: member k from the previous policy's member k (or fresh), on the same data
+with the same recipe, seed ``seed + 104729 k`` (member 0 is exactly the MC-dropout path's
+fit, as the uncertainty report's ensemble). The validation gate judges member 0 against
+the previous member 0, as for a single policy; every member must be finite.
+
 As always with ``spawn``, the program's main module must be import-safe (its work under
 ``if __name__ == "__main__":``); the worker re-imports it.
 """
@@ -124,6 +130,7 @@ class _Job:
     cfg: TrainerConfig
     epochs: int
     seed: int
+    init_members: tuple[Model, ...] = ()  # the previous ensemble's members 1…K-1
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,23 +138,50 @@ class _Reply:
     fit: FitResult | None
     verdict: Verdict | None
     error: str
+    members: tuple[Model, ...] = ()  # ensemble members 1…K-1 (fitted after member 0)
+
+MEMBER_SEED_STRIDE = 104729  # as aerolearn.experiments.uncertainty_data.train_ensemble
 
 
 # ---- worker side -----------------------------------------------------------------------
 
+def _fit_member(job: _Job, init: Model | None, k: int) -> FitResult:
+    return fit(
+        init, job.x, job.y, config=job.policy, epochs=job.epochs,
+        batch_size=job.cfg.batch_size, lr=job.cfg.lr, seed=job.seed + MEMBER_SEED_STRIDE * k,
+        val_fraction=job.cfg.val_fraction, weight_decay=job.cfg.weight_decay,
+        refit_normaliser=job.cfg.refit_normaliser, out_std_floor=job.cfg.out_std_floor,
+    )
+
+
+def _fit_members(job: _Job) -> tuple[tuple[Model, ...], str]:
+    """Members 1…K-1 of an ensemble job (none for MC dropout); a reason if one failed."""
+    if job.policy.uncertainty != "ensemble":
+        return (), ""
+    k_total = job.policy.ensemble_members
+    inits = job.init_members if len(job.init_members) == k_total - 1 else (None,) * (k_total - 1)
+    out = []
+    for k, init in enumerate(inits, start=1):
+        res = _fit_member(job, init, k)
+        if not res.finite:
+            return (), f"ensemble member {k}: {res.reason}"
+        out.append(res.model)
+    return tuple(out), ""
+
+
 def _run_job(job: _Job) -> _Reply:
     try:
-        res = fit(
-            job.init, job.x, job.y, config=job.policy, epochs=job.epochs,
-            batch_size=job.cfg.batch_size, lr=job.cfg.lr, seed=job.seed,
-            val_fraction=job.cfg.val_fraction, weight_decay=job.cfg.weight_decay,
-            refit_normaliser=job.cfg.refit_normaliser, out_std_floor=job.cfg.out_std_floor,
-        )
+        res = _fit_member(job, job.init, 0)
         if not res.finite:
             return _Reply(res, None, "")
         idx = res.val_index if len(res.val_index) else np.arange(len(job.x))
         verdict = validate(res.model, job.init, job.x[idx], job.y[idx], job.cfg.tolerance)
-        return _Reply(res, verdict, "")
+        if not verdict.accepted:
+            return _Reply(res, verdict, "")
+        members, failed = _fit_members(job)
+        if failed:
+            return _Reply(None, None, failed)
+        return _Reply(res, verdict, "", members)
     except Exception as exc:  # reported to the parent, the worker lives on
         return _Reply(None, None, f"{type(exc).__name__}: {exc}")
 
@@ -319,6 +353,7 @@ class BackgroundTrainer:
         y: NDArray[Any],
         *,
         init: Model | None = None,
+        init_members: tuple[Model, ...] = (),
         epochs: int | None = None,
         seed: int | None = None,
         data: DataSummary | None = None,
@@ -336,7 +371,7 @@ class BackgroundTrainer:
         if x.ndim != 2 or x.shape[1] != self.features.n_inputs:
             return fail(f"data has shape {x.shape}; feature spec "
                         f"{self.features.yaw_encoding!r} needs {self.features.n_inputs} columns")
-        job = _Job(x, y, init, self.policy, self.cfg, n_epochs, seed_)
+        job = _Job(x, y, init, self.policy, self.cfg, n_epochs, seed_, init_members)
         async with self._lock:
             try:
                 reply = await self._run(job)
@@ -384,7 +419,11 @@ class BackgroundTrainer:
         if verdict is None or not verdict.accepted:
             reason = verdict.reason if verdict else "not validated"
             return TrainOutcome(False, None, f"rejected: {reason}", metrics, wall)
-        ckpt = Checkpoint(res.model, self.features, 0, time.time(), data, metrics)
+        if self.policy.uncertainty == "ensemble" and (
+                len(reply.members) != self.policy.ensemble_members - 1):
+            return TrainOutcome(False, None, "ensemble members missing", metrics, wall)
+        ckpt = Checkpoint(res.model, self.features, 0, time.time(), data, metrics,
+                          reply.members)
         return TrainOutcome(True, ckpt, verdict.reason, metrics, wall)
 
     async def aclose(self) -> None:
