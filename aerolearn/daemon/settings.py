@@ -242,7 +242,10 @@ def settings_from_mapping(data: dict[str, Any], source: str = "") -> AppConfig:
 
 def check_uncertainty_used(policy: PolicyConfig, source: str = "") -> None:
     """The daemon's cues (and the pilot's interventions) are driven by MC-dropout
-    uncertainty: without dropout it is identically 0 and no cue could ever fire."""
+    uncertainty: without dropout it is identically 0 and no cue could ever fire. A deep
+    ensemble (``uncertainty = "ensemble"``) has its spread without dropout."""
+    if policy.uncertainty != "mc_dropout":
+        return
     why = "MC-dropout drives the cues; without dropout the uncertainty is always 0"
     try:
         check_range("dropout_p", policy.dropout_p, 0.01, 0.95, why)
