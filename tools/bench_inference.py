@@ -4,8 +4,10 @@ Times, in the same run and on the same weights and state:
   * aerolearn's estimator — mask bank (float32: the default; and float64), fresh masks;
   * anchor 1: a per-pass Python loop over the torch net in train mode (few reps: ~0.1 s each);
   * anchor 2: one batched torch forward, the state repeated T times, dropout active;
-  * the off-tick cost of refreshing the mask bank.
-Prints median and p99 per row, ratios to both anchors, and the docs/design.md §8 budget.
+  * the off-tick cost of refreshing the mask bank;
+  * the deep ensemble (``[policy] uncertainty = "ensemble"``, K = 5 members of the same net).
+Prints median and p99 per row, ratios to both anchors, the ensemble's speed against the
+default MC-dropout path of the same run, and the docs/design.md §8 budget.
 
     OMP_NUM_THREADS=1 .venv/bin/python tools/bench_inference.py [--reps 5000]
 """
@@ -24,11 +26,13 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from aerolearn.learning.ensemble import EnsembleEstimator  # noqa: E402
 from aerolearn.learning.features import FeatureSpec, state_vector  # noqa: E402
 from aerolearn.learning.policy import Model, Normaliser, PolicyConfig, PolicyNet, init_weights  # noqa: E402
 from aerolearn.learning.uncertainty import MCDropoutEstimator, pin_threads  # noqa: E402
 
 T = 1000
+K = 5  # ensemble members, the [policy] ensemble_members default
 BUDGET_MEDIAN_MS, BUDGET_P99_MS = 0.5, 1.0
 DESIGN_ANCHORS = "per-pass loop 88 ms; batched torch 3.0 ms; batched numpy 1.2 ms; floor ≈ 0.3 ms"
 
@@ -45,13 +49,13 @@ def _times_ms(fn: Callable[[], object], reps: int, warmup: int) -> np.ndarray:
     return out
 
 
-def _model() -> tuple[Model, tuple[float, ...]]:
+def _model(seed: int = 1) -> tuple[Model, tuple[float, ...]]:
     cfg = PolicyConfig()
     rng = np.random.default_rng(0)
     spec = FeatureSpec()  # the shipped default inputs
     x = rng.normal(size=(2000, spec.n_inputs)) + 1.0
     y = rng.normal(size=(2000, 4)) * [0.5, 0.5, 0.3, 0.2]
-    model = Model(cfg, init_weights(cfg, spec.n_inputs, 4, seed=1), Normaliser.fit(x, y))
+    model = Model(cfg, init_weights(cfg, spec.n_inputs, 4, seed=seed), Normaliser.fit(x, y))
     return model, state_vector((1.2, -0.4, 0.3), 0.7, 2.1, spec)
 
 
@@ -83,6 +87,7 @@ def main() -> None:
     bank = MCDropoutEstimator(model, pin=False)
     bank64 = MCDropoutEstimator(model, pin=False, dtype=np.float64)
     fresh = MCDropoutEstimator(model, masks="fresh", pin=False)
+    ens = EnsembleEstimator([model, *(_model(seed=2 + k)[0] for k in range(K - 1))], pin=False)
     loop, batched = _torch_fns(model, state)
     r = args.reps
     rows = [
@@ -92,6 +97,7 @@ def main() -> None:
         ("anchor: torch per-pass loop", _times_ms(loop, args.loop_reps, 2)),
         ("anchor: torch batched forward", _times_ms(batched, max(50, r // 10), 20)),
         ("off tick: refresh_masks()", _times_ms(bank.refresh_masks, max(50, r // 10), 10)),
+        (f"ensemble, K={K} members, float32", _times_ms(lambda: ens.estimate(state), r, 99)),
     ]
     loop_med = float(np.median(rows[3][1][:, 0]))
     batch_med = float(np.median(rows[4][1][:, 0]))
@@ -108,6 +114,10 @@ def main() -> None:
     verdict = "MET" if med <= BUDGET_MEDIAN_MS and p99 <= BUDGET_P99_MS else "NOT MET"
     print(f"DESIGN §8 budget: median ≤ {BUDGET_MEDIAN_MS} ms, p99 ≤ {BUDGET_P99_MS} ms → "
           f"default path {med:.3f} / {p99:.3f} ms: {verdict}")
+    ens_med = float(np.median(rows[-1][1][:, 0]))
+    ens99 = float(np.percentile(rows[-1][1][:, 0], 99))
+    print(f"ensemble (K={K}) vs MC dropout bank (T={T}), same run: median {ens_med:.3f} vs "
+          f"{med:.3f} ms → {med / ens_med:.1f}x faster (p99 {ens99:.3f} vs {p99:.3f} ms)")
     print(f"DESIGN §8 anchors (measured earlier on this machine): {DESIGN_ANCHORS}")
 
 
