@@ -52,7 +52,9 @@ from aerolearn.experiments.evaluate import (
     policy_inputs,
 )
 from aerolearn.learning.checkpoint import Checkpoint, PolicyStore
+from aerolearn.learning.ensemble import EnsembleEstimator
 from aerolearn.learning.policy import Model
+from aerolearn.learning.trainer import MEMBER_SEED_STRIDE
 from aerolearn.learning.training import fit
 from aerolearn.learning.uncertainty import UNCERTAINTY_AXES, MCDropoutEstimator
 from sitl.pilot.config import Phase, PilotConfig, PilotView
@@ -207,10 +209,12 @@ def mc_scorer(model: Model, samples: int, masks: str, seed: int) -> Scorer:
 
 
 def ensemble_scorer(members: Sequence[Model]) -> Scorer:
-    """Sum over forward/right/down of the members' variance (ddof=1)."""
+    """Sum over forward/right/down of the members' variance (ddof=1): the daemon's
+    :class:`EnsembleEstimator` (``[policy] uncertainty = "ensemble"``), in float64."""
+    est = EnsembleEstimator(members, pin=False, dtype=np.float64)
+
     def score(x: Arr, episode: NDArray[np.int64]) -> Arr:
-        preds = np.stack([m.predict(x) for m in members])
-        return np.asarray(preds[:, :, AXES].var(axis=0, ddof=1).sum(axis=1))
+        return np.asarray(est.estimate_batch(x).uncertainty)
 
     return score
 
@@ -254,7 +258,8 @@ def train_ensemble(session: Session, upto: Checkpoint, cfg: AppConfig, *, member
             n = training_rows(session, ck)
             res = fit(model, session.human_x[:n], session.human_y[:n], config=cfg.policy,
                       epochs=epochs or ck.metrics.epochs or 1,
-                      batch_size=tr.batch_size, lr=tr.lr, seed=seed + 7919 * j + 104729 * k,
+                      batch_size=tr.batch_size, lr=tr.lr,
+                      seed=seed + 7919 * j + MEMBER_SEED_STRIDE * k,
                       val_fraction=tr.val_fraction, weight_decay=tr.weight_decay,
                       refit_normaliser=tr.refit_normaliser, out_std_floor=tr.out_std_floor)
             if res.finite:
