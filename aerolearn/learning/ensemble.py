@@ -83,12 +83,6 @@ class EnsembleEstimator:
     def refresh_masks(self) -> None:
         """Nothing to refresh: an ensemble has no dropout masks."""
 
-    def with_members(self, members: Sequence[Model], version: int) -> EnsembleEstimator:
-        """An estimator for newly trained members of the same architecture."""
-        if members[0].config.architecture() != self.members[0].config.architecture():
-            raise ValueError("new members have a different architecture")
-        return EnsembleEstimator(members, version=version, pin=False, dtype=self._dtype)
-
     def _predictions(self, x: Arr) -> Arr:
         """Every member's action for states x (N, n_in): (K, N, n_out), physical units."""
         h = np.broadcast_to(x, (len(self.members), *x.shape))

@@ -108,6 +108,14 @@ def test_trained_ensemble_is_more_uncertain_far_from_the_data() -> None:
     auc = float((far[:, None] > near[None, :]).mean())  # P(a far state > a near one)
     assert auc > 0.8, auc
     assert np.median(far) > 2 * np.median(near), (np.median(far), np.median(near))
+    # A fine-tuning job continues member k from the previous member k.
+    again = _run_job(_Job(x, y, reply.fit.model, cfg, TrainerConfig(lr=1e-5), epochs=1, seed=1,
+                          init_members=reply.members))
+    assert again.fit is not None and len(again.members) == 4, again.error
+    for k, m in enumerate(again.members):
+        dist = [float(np.abs(m.weights.layers[1][0] - p.weights.layers[1][0]).sum())
+                for p in reply.members]
+        assert int(np.argmin(dist)) == k and dist[k] > 0, dist
 
 
 def _ckpt(cfg: PolicyConfig = ENS, version: int = 0) -> Checkpoint:
