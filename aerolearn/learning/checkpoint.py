@@ -45,13 +45,19 @@ from safetensors.numpy import save as st_save
 from aerolearn.core.errors import CheckpointError
 from aerolearn.core.types import EpisodeKind, Sample
 from aerolearn.data.faults import fault_point
+from aerolearn.learning.ensemble_io import (
+    MEMBERS_FILE,
+    check_estimator,
+    estimator_meta,
+    members_blob,
+    read_members,
+)
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import Model, Normaliser, PolicyConfig, PolicyWeights
 
 FORMAT = "aerolearn-policy"
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "weights.safetensors"
-MEMBERS_FILE = "members.safetensors"
 META_FILE = "meta.json"
 _VERSION_DIR = re.compile(r"^v(\d{6,})$")
 
@@ -136,20 +142,6 @@ def _json_floats(record: Any) -> dict[str, Any]:
     return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in out.items()}
 
 
-def _members_blob(ckpt: Checkpoint) -> bytes:
-    tensors = {f"member{k + 1}.{name}": arr for k, m in enumerate(ckpt.members)
-               for name, arr in m.weights.to_tensors().items()}
-    return bytes(st_save(tensors))
-
-
-def _estimator_meta(ckpt: Checkpoint, members_blob: bytes | None) -> dict[str, Any]:
-    if members_blob is None:
-        return {"kind": "mc_dropout"}
-    return {"kind": "ensemble", "members": len(ckpt.ensemble), "file": MEMBERS_FILE,
-            "sha256": hashlib.sha256(members_blob).hexdigest(),
-            "normalisers": [m.normaliser.to_json() for m in ckpt.members]}
-
-
 def _metadata(ckpt: Checkpoint, sha256: str) -> dict[str, Any]:
     cfg, w = ckpt.model.config, ckpt.model.weights
     return {
@@ -195,11 +187,11 @@ def save_checkpoint(ckpt: Checkpoint, path: str | Path) -> None:
     try:
         blob = st_save(ckpt.model.weights.to_tensors())
         _write_synced(tmp / WEIGHTS_FILE, blob)
-        members = _members_blob(ckpt) if ckpt.members else None
+        members = members_blob(ckpt.members) if ckpt.members else None
         if members is not None:
             _write_synced(tmp / MEMBERS_FILE, members)
         meta = _metadata(ckpt, hashlib.sha256(blob).hexdigest())
-        meta["estimator"] = _estimator_meta(ckpt, members)
+        meta["estimator"] = estimator_meta(ckpt.members, members)
         _write_synced(tmp / META_FILE, json.dumps(meta, indent=2, allow_nan=False).encode())
         _fsync_dir(tmp)
         fault_point("checkpoint-write")  # tests kill the process here (aerolearn.data.faults)
@@ -282,52 +274,6 @@ def _read_weights(path: Path, meta: Mapping[str, Any]) -> PolicyWeights:
     return weights
 
 
-def _check_estimator(path: Path, meta: Mapping[str, Any], expected: PolicyConfig) -> int:
-    """The checkpoint's estimator must be the configured one; returns its member count."""
-    est = meta.get("estimator", {"kind": "mc_dropout"})
-    kind = est.get("kind")
-    k = int(est.get("members", 1))
-    want_k = expected.ensemble_members if expected.uncertainty == "ensemble" else 1
-    if kind == expected.uncertainty and k == want_k:
-        return k
-    have = f"uncertainty={kind!r}" + (f" with {k} members" if kind == "ensemble" else "")
-    want = f"{expected.uncertainty!r}" + (
-        f" with ensemble_members = {want_k}" if expected.uncertainty == "ensemble" else "")
-    raise CheckpointError(
-        str(path), f"incompatible estimator: trained for {have}, but [policy] uncertainty here "
-        f"is {want}: set [policy] uncertainty (and ensemble_members) to the checkpoint's, or "
-        "train a new policy",
-    )
-
-
-def _read_members(path: Path, meta: Mapping[str, Any], expected: PolicyConfig,
-                  first: PolicyWeights) -> tuple[Model, ...]:
-    """Members 1…K-1 of an ensemble checkpoint, hash- and shape-checked."""
-    est = meta["estimator"]
-    try:
-        blob = (path / MEMBERS_FILE).read_bytes()
-    except FileNotFoundError:
-        raise CheckpointError(str(path), f"{MEMBERS_FILE} is missing") from None
-    if hashlib.sha256(blob).hexdigest() != est["sha256"]:
-        raise CheckpointError(str(path), f"{MEMBERS_FILE} sha256 does not match the metadata: "
-                              "corrupt or truncated")
-    try:
-        tensors = st_load(blob)
-        out = []
-        for k, norm in enumerate(est["normalisers"]):
-            prefix = f"member{k + 1}."
-            w = PolicyWeights.from_tensors({n[len(prefix):]: np.asarray(v, dtype=np.float32)
-                                            for n, v in tensors.items() if n.startswith(prefix)})
-            out.append(Model(expected, w, Normaliser.from_json(norm)))
-    except Exception as exc:  # safetensors raises its own error types
-        raise CheckpointError(str(path), f"{MEMBERS_FILE} unreadable ({exc})") from None
-    if len(out) != int(est["members"]) - 1 or not all(m.weights.all_finite() for m in out):
-        raise CheckpointError(str(path), f"{MEMBERS_FILE} holds missing or non-finite members")
-    if any(m.weights.n_inputs != first.n_inputs for m in out):
-        raise CheckpointError(str(path), f"{MEMBERS_FILE} members have another input width")
-    return tuple(out)
-
-
 def _metrics_from_json(data: Mapping[str, Any]) -> TrainMetrics:
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(TrainMetrics):
@@ -345,10 +291,10 @@ def load_checkpoint(path: str | Path, expected: PolicyConfig, spec: FeatureSpec)
     meta = _read_meta(p)
     try:
         _check_compatible(p, meta, expected, spec)
-        n_members = _check_estimator(p, meta, expected)
+        n_members = check_estimator(p, meta, expected)
         weights = _read_weights(p, meta)
         model = Model(expected, weights, Normaliser.from_json(meta["normaliser"]))
-        members = _read_members(p, meta, expected, weights) if n_members > 1 else ()
+        members = read_members(p, meta, expected, weights) if n_members > 1 else ()
         metrics = _metrics_from_json(meta["metrics"])
         return Checkpoint(
             model=model,
