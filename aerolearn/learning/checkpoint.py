@@ -7,6 +7,14 @@ a :class:`~aerolearn.core.errors.CheckpointError` naming the cause, anything tru
 garbled, hash-mismatched, non-finite or built for another architecture or feature spec
 (docs/design.md §6, §7).
 
+Estimator: ``meta.json`` records ``estimator`` (``[policy] uncertainty``; absent in older
+checkpoints, which are MC dropout). An ensemble checkpoint keeps member 0 in
+``weights.safetensors`` (so its layout is a plain policy's) and members 1…K-1 in
+``members.safetensors`` with their normalisers in the metadata. A checkpoint of the other
+estimator, or with another member count, is *refused* (named in the reason): an MC-dropout
+policy has no members to form an ensemble, and flying one member of an ensemble with MC
+dropout would silently change what the cues mean.
+
 :class:`PolicyStore` writes version ``vNNNNNN`` into a temporary directory, fsyncs it,
 renames it into place with ``os.replace`` (atomic) and fsyncs the parent, so a crash
 leaves either the whole version or nothing. Versions are never overwritten or deleted;
@@ -37,6 +45,13 @@ from safetensors.numpy import save as st_save
 from aerolearn.core.errors import CheckpointError
 from aerolearn.core.types import EpisodeKind, Sample
 from aerolearn.data.faults import fault_point
+from aerolearn.learning.ensemble_io import (
+    MEMBERS_FILE,
+    check_estimator,
+    estimator_meta,
+    members_blob,
+    read_members,
+)
 from aerolearn.learning.features import FeatureSpec
 from aerolearn.learning.policy import Model, Normaliser, PolicyConfig, PolicyWeights
 
@@ -93,6 +108,16 @@ class Checkpoint:
     created_unix_s: float = 0.0
     data: DataSummary = DataSummary()
     metrics: TrainMetrics = TrainMetrics()
+    members: tuple[Model, ...] = ()  # ensemble members after ``model`` (empty: MC dropout)
+
+    @property
+    def estimator(self) -> str:
+        return "ensemble" if self.members else "mc_dropout"
+
+    @property
+    def ensemble(self) -> tuple[Model, ...]:
+        """All members, ``model`` first."""
+        return (self.model, *self.members)
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,7 +187,11 @@ def save_checkpoint(ckpt: Checkpoint, path: str | Path) -> None:
     try:
         blob = st_save(ckpt.model.weights.to_tensors())
         _write_synced(tmp / WEIGHTS_FILE, blob)
+        members = members_blob(ckpt.members) if ckpt.members else None
+        if members is not None:
+            _write_synced(tmp / MEMBERS_FILE, members)
         meta = _metadata(ckpt, hashlib.sha256(blob).hexdigest())
+        meta["estimator"] = estimator_meta(ckpt.members, members)
         _write_synced(tmp / META_FILE, json.dumps(meta, indent=2, allow_nan=False).encode())
         _fsync_dir(tmp)
         fault_point("checkpoint-write")  # tests kill the process here (aerolearn.data.faults)
@@ -262,8 +291,10 @@ def load_checkpoint(path: str | Path, expected: PolicyConfig, spec: FeatureSpec)
     meta = _read_meta(p)
     try:
         _check_compatible(p, meta, expected, spec)
+        n_members = check_estimator(p, meta, expected)
         weights = _read_weights(p, meta)
         model = Model(expected, weights, Normaliser.from_json(meta["normaliser"]))
+        members = read_members(p, meta, expected, weights) if n_members > 1 else ()
         metrics = _metrics_from_json(meta["metrics"])
         return Checkpoint(
             model=model,
@@ -272,6 +303,7 @@ def load_checkpoint(path: str | Path, expected: PolicyConfig, spec: FeatureSpec)
             created_unix_s=float(meta["created_unix_s"]),
             data=DataSummary(**meta["training_data"]),
             metrics=metrics,
+            members=members,
         )
     except CheckpointError:
         raise
