@@ -45,6 +45,7 @@ Lifecycle (the daemon's order): :meth:`connect` (retries, then waits for health)
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 import threading
@@ -331,32 +332,47 @@ class MavsdkLink(MavsdkCalls):
                     raise
                 self.retried_commands += 1
 
+    def _ground_down_m(self) -> float:
+        """PX4's local z of the ground under the vehicle: its position plus the altitude the
+        link flies on (the range sensor when fresh). PX4's EKF height follows GPS/baro and
+        drifts by metres in SIH; a start altitude taken as PX4's z sent the vehicle to a
+        height it could not reach, or kept it on the ground while PX4 thought it flew
+        (issue 9). Without a fresh range this is 0: PX4's own z, as before."""
+        v = self.tel.vehicle()
+        return 0.0 if v is None else self.tel.pos[2] + v.altitude_m
+
     async def _fly_to(self, start: StartPose) -> None:
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityBodyYawspeed
 
         off = self._s["offboard"]
-        target = PositionNedYaw(start.north_m, start.east_m, -start.altitude_m,
-                                math.degrees(start.yaw_rad))
+
+        def errors() -> tuple[float, float]:
+            """Distance from the start (height above ground from the altitude source), yaw."""
+            st, v = self.tel, self.tel.vehicle()
+            alt = -st.pos[2] if v is None else v.altitude_m
+            err = math.dist((st.pos[0], st.pos[1], alt),
+                            (start.north_m, start.east_m, start.altitude_m))
+            return err, abs(math.remainder(st.att[2] - start.yaw_rad, 2 * math.pi))
 
         def arrived() -> bool:
-            st = self.tel
-            err = math.dist(st.pos, (start.north_m, start.east_m, -start.altitude_m))
-            dyaw = abs(math.remainder(st.att[2] - start.yaw_rad, 2 * math.pi))
+            err, dyaw = errors()
             return err <= self.cfg.start_tolerance_m and dyaw < 0.1 and math.hypot(
-                *st.vel[:2]) < 0.2
+                *self.tel.vel[:2]) < 0.2
 
         def state() -> str:
             st = self.tel
-            err = math.dist(st.pos, (start.north_m, start.east_m, -start.altitude_m))
-            dyaw = abs(math.remainder(st.att[2] - start.yaw_rad, 2 * math.pi))
+            err, dyaw = errors()
             age = "never" if st.t_pos is None else f"{self.clock.now() - st.t_pos:.2f} s old"
             return (f"{err:.2f} m from it, yaw off {dyaw:.2f} rad, "
                     f"{math.hypot(*st.vel[:2]):.2f} m/s, mode {self.flight_mode}, "
-                    f"position {age}")
+                    f"position {age}, PX4 z of the ground {self._ground_down_m():+.2f} m")
 
         t_end = self.clock.now() + self.cfg.start_timeout_s
-        while True:  # re-assert the setpoint each second: nothing stale may replace it
-            await self._call(lambda: off.set_position_ned(target), "set_position_ned")
+        while True:  # re-assert each second (nothing stale may replace it), ground re-read
+            target = PositionNedYaw(start.north_m, start.east_m,
+                                    self._ground_down_m() - start.altitude_m,
+                                    math.degrees(start.yaw_rad))
+            await self._call(functools.partial(off.set_position_ned, target), "set_position_ned")
             left = t_end - self.clock.now()
             try:
                 await self._wait_for(arrived, max(0.0, min(1.0, left)), "")

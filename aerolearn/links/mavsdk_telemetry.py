@@ -21,6 +21,11 @@ from aerolearn.links.mavlink_target import VehiclePose, landing_target_to_headin
 
 GRAVITY_MPS2 = 9.80665
 ON_GROUND = 1  # MAVSDK LandedState: 0 UNKNOWN, 1 ON_GROUND, 2 IN_AIR, 3 TAKING_OFF, 4 LANDING
+# A downward range a little below the sensor's minimum is the ground closer than that
+# minimum (PX4 SIH at rest: -0.035 m with minimum 0, its CG a few cm below its ground
+# plane): kept as the minimum. Dropped, the altitude fell back to PX4's EKF height, metres
+# off in SIH, and take-off / fly-to trusted it (issue 9).
+RANGE_BELOW_MIN_SLACK_M = 0.1
 
 
 class MavsdkTelemetry:
@@ -65,9 +70,11 @@ class MavsdkTelemetry:
                     math.radians(e.yaw_deg))
 
     def on_range(self, d: Any) -> None:
-        dist = d.current_distance_m
-        if math.isfinite(dist) and d.minimum_distance_m <= dist <= d.maximum_distance_m:
-            self.range = (self.clock.now(), dist)
+        """A downward range within the sensor's limits (slightly below the minimum: the
+        minimum, see ``RANGE_BELOW_MIN_SLACK_M``); others are no reading."""
+        dist, lo = d.current_distance_m, d.minimum_distance_m
+        if math.isfinite(dist) and lo - RANGE_BELOW_MIN_SLACK_M <= dist <= d.maximum_distance_m:
+            self.range = (self.clock.now(), max(dist, lo))
 
     def on_imu(self, imu: Any) -> None:
         """Specific force (FRD) rotated to world-down by roll and pitch, then up minus g."""

@@ -91,6 +91,10 @@ class LogicConfig:
     home_lat_deg: float = 47.397742  # PX4 SITL's default home
     home_lon_deg: float = 8.545594
     home_alt_m: float = 488.0
+    # EKF height error: PX4's local z (LOCAL_POSITION_NED, position setpoints) this far
+    # above the truth; PX4 SIH's GPS/baro height puts it metres off (issue 9). The range
+    # sensor still reads the true height above ground.
+    height_bias_m: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("start_mode", self.start_mode, ("air", "ground"))
@@ -102,6 +106,7 @@ class LogicConfig:
         check_range("of_loss_timeout_s", self.of_loss_timeout_s, 0.1, 60.0)
         check_range("hold_then_land_s", self.hold_then_land_s, 0.0, 600.0)
         check_range("rtl_return_alt_m", self.rtl_return_alt_m, 1.0, 150.0)
+        check_range("height_bias_m", self.height_bias_m, -10.0, 10.0)
         check_range("takeoff_ramp_s", self.takeoff_ramp_s, 0.0, 10.0)
         limits = {"disarm_after_land_s": 600.0, "disarm_preflight_s": 600.0,
                   "obc_loss_s": 600.0, "land_speed_mps": 5.0, "land_crawl_mps": 5.0,
@@ -289,7 +294,8 @@ class FlightLogic:
         self.events.append(VehicleEvent(self._t, kind, detail))
 
     def on_setpoint(self, msg: Any, t_s: float) -> str:
-        sp = decode_setpoint(t_s, msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
+        z = msg.z + self.cfg.height_bias_m  # PX4's (biased) frame -> truth
+        sp = decode_setpoint(t_s, msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, z),
                              (msg.vx, msg.vy, msg.vz), msg.yaw, msg.yaw_rate)
         if isinstance(sp, str):
             return sp

@@ -117,6 +117,7 @@ class TelemetryEncoder:
 
     def local_position_ned(self, t_s: float, snap: Snapshot, lg: FlightLogic) -> Any:
         (x, y, z), (vx, vy, vz) = snap.pos_ned_m, snap.vel_ned_mps
+        z -= lg.cfg.height_bias_m  # the EKF's height error (LogicConfig.height_bias_m)
         return self.m.MAVLink_local_position_ned_message(_ms(t_s), x, y, z, vx, vy, vz)
 
     def global_position_int(self, t_s: float, snap: Snapshot, lg: FlightLogic) -> Any:

@@ -310,3 +310,23 @@ def test_shipped_configs_load(name: str) -> None:
         assert cfg == replace(MavsdkLinkConfig(), **shipped)
     else:
         assert cfg.retries == 5 and cfg.url == "udpin://127.0.0.1:14540"
+
+
+async def test_fly_to_start_flies_the_start_height_above_ground_not_px4s_drifted_z(
+        free_port: Any, run_vehicle: Any, run_link: Any) -> None:
+    """Issue 9: PX4 SIH's EKF height drifts metres above the truth (GPS/baro height). The
+    fly-to took the start altitude as PX4's z: the vehicle was sent towards the ground
+    (or kept on it) and hovered there, "did not reach the start pose", every episode after.
+    The start height is above ground, from the range sensor, whatever PX4's z says."""
+    port = free_port()
+    bias_m = 2.2  # measured in the failing state: PX4 z -2.3 m with the vehicle on the floor
+    vehicle = make_vehicle(port, start_mode="ground", height_bias_m=bias_m)
+    async with run_vehicle(vehicle), linked(run_link, port, start_timeout_s=20.0) as link:
+        await link.start_episode(START)
+        truth = vehicle.sim.truth()
+        v = link.latest_vehicle()
+        assert v is not None and vehicle.logic.mode is Mode.OFFBOARD
+        assert abs(truth.altitude_m - START.altitude_m) < 0.3  # at the start height, truly
+        assert math.dist(truth.pos_ned_m[:2], (START.north_m, START.east_m)) < 0.3
+        assert v.pos_ned_m[2] < -START.altitude_m - bias_m + 0.4  # PX4's z is the biased one
+        await link.end_episode()

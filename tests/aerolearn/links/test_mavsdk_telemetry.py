@@ -51,6 +51,22 @@ def test_altitude_from_a_fresh_distance_sensor_else_from_local_position() -> Non
     assert v is not None and v.altitude_m == 2.0  # range is 0.6 s old: stale
 
 
+def test_a_range_just_below_its_minimum_is_the_ground_not_px4s_drifted_height() -> None:
+    """Issue 9: PX4 SIH at rest reads -0.035 m (minimum 0). Dropped, the altitude became
+    PX4's EKF height, 2.3 m with the vehicle on the floor, and take-off was "done" at once."""
+    clock = LockstepClock(0.0)
+    tel = MavsdkTelemetry(clock, distance_sensor_timeout_s=0.5)
+    tel.on_position(_position(0.0, 0.0, -2.3))  # PX4's z on the floor, as measured
+    tel.on_range(NS(current_distance_m=-0.035, minimum_distance_m=0.0, maximum_distance_m=100.0))
+    v = tel.vehicle()
+    assert v is not None and v.altitude_m == 0.0
+    clock.advance_to(0.7)  # a reading far below the minimum is no reading: stale, PX4's z
+    tel.on_range(NS(current_distance_m=-0.5, minimum_distance_m=0.0, maximum_distance_m=100.0))
+    tel.on_position(_position(0.0, 0.0, -2.3))
+    v = tel.vehicle()
+    assert v is not None and v.altitude_m == 2.3
+
+
 @pytest.mark.parametrize("roll_deg", [0.0, 20.0, -35.0])
 def test_hover_specific_force_gives_zero_vertical_acceleration_at_any_roll(
     roll_deg: float,
