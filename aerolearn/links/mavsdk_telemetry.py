@@ -26,6 +26,9 @@ ON_GROUND = 1  # MAVSDK LandedState: 0 UNKNOWN, 1 ON_GROUND, 2 IN_AIR, 3 TAKING_
 # plane): kept as the minimum. Dropped, the altitude fell back to PX4's EKF height, metres
 # off in SIH, and take-off / fly-to trusted it (issue 9).
 RANGE_BELOW_MIN_SLACK_M = 0.1
+# DISTANCE_SENSOR.current_distance is uint16 centimetres: a small negative distance sent
+# unclamped wraps to just below 655.36 m (suspected for PX4 SIH at -0.07 m; not confirmed).
+WRAP_M = 655.36
 
 
 class MavsdkTelemetry:
@@ -73,6 +76,8 @@ class MavsdkTelemetry:
         """A downward range within the sensor's limits (slightly below the minimum: the
         minimum, see ``RANGE_BELOW_MIN_SLACK_M``); others are no reading."""
         dist, lo = d.current_distance_m, d.minimum_distance_m
+        if d.maximum_distance_m < dist <= WRAP_M and WRAP_M - dist <= RANGE_BELOW_MIN_SLACK_M:
+            dist = dist - WRAP_M  # a wrapped small negative: the ground, below the minimum
         if math.isfinite(dist) and lo - RANGE_BELOW_MIN_SLACK_M <= dist <= d.maximum_distance_m:
             self.range = (self.clock.now(), max(dist, lo))
 

@@ -67,6 +67,22 @@ def test_a_range_just_below_its_minimum_is_the_ground_not_px4s_drifted_height() 
     assert v is not None and v.altitude_m == 2.3
 
 
+def test_a_wrapped_small_negative_range_is_the_ground() -> None:
+    """DISTANCE_SENSOR carries uint16 cm: -0.07 m sent unclamped arrives as 655.29 m, above
+    the sensor's maximum. Read as the ground, not dropped (then PX4's drifted z flew)."""
+    clock = LockstepClock(0.0)
+    tel = MavsdkTelemetry(clock, distance_sensor_timeout_s=0.5)
+    tel.on_position(_position(0.0, 0.0, -2.3))
+    tel.on_range(NS(current_distance_m=655.29, minimum_distance_m=0.0, maximum_distance_m=40.0))
+    v = tel.vehicle()
+    assert v is not None and v.altitude_m == 0.0
+    clock.advance_to(0.7)  # a real far-out-of-range reading is still no reading
+    tel.on_range(NS(current_distance_m=600.0, minimum_distance_m=0.0, maximum_distance_m=40.0))
+    tel.on_position(_position(0.0, 0.0, -2.3))
+    v = tel.vehicle()
+    assert v is not None and v.altitude_m == 2.3
+
+
 @pytest.mark.parametrize("roll_deg", [0.0, 20.0, -35.0])
 def test_hover_specific_force_gives_zero_vertical_acceleration_at_any_roll(
     roll_deg: float,
