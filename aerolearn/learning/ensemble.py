@@ -104,13 +104,7 @@ class EnsembleEstimator:
         if xv.shape[1] != self.n_inputs:
             raise ValueError(f"state has {xv.shape[1]} entries, policy expects {self.n_inputs}")
         mean, var = self._moments(xv)
-        m, v, s = mean[0].tolist(), var[0].tolist(), np.sqrt(var[0]).tolist()
-        return Estimate(
-            mean=(m[0], m[1], m[2], m[3]),
-            std=(s[0], s[1], s[2], s[3]),
-            uncertainty=float(sum(v[i] for i in UNCERTAINTY_AXES)),
-            version=self.version,
-        )
+        return Estimate.of(mean[0], var[0], self.version)
 
     def estimate_batch(self, x: NDArray[Any]) -> BatchEstimate:
         """Estimates for every row of X (N, n_in), e.g. demonstration states for calibration."""

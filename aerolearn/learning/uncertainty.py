@@ -94,6 +94,15 @@ class Estimate:
     uncertainty: float
     version: int
 
+    @staticmethod
+    def of(mean: Arr, var: Arr, version: int) -> Estimate:
+        """From one state's per-axis mean and variance (any estimator: MC passes, members);
+        the uncertainty is the variance summed over :data:`UNCERTAINTY_AXES`."""
+        m, v, s = mean.tolist(), var.tolist(), np.sqrt(var).tolist()
+        return Estimate(mean=(m[0], m[1], m[2], m[3]), std=(s[0], s[1], s[2], s[3]),
+                        uncertainty=float(sum(v[i] for i in UNCERTAINTY_AXES)),
+                        version=version)
+
 
 @dataclass(frozen=True, slots=True)
 class BatchEstimate:
@@ -271,15 +280,7 @@ class MCDropoutEstimator:
     def estimate(self, x: Sequence[float] | NDArray[Any]) -> Estimate:
         """Mean action, per-axis std and scalar uncertainty for one state (physical units)."""
         mean, var = self._one(self._ws, x)
-        m = mean.tolist()
-        v = var.tolist()
-        s = np.sqrt(var).tolist()
-        return Estimate(
-            mean=(m[0], m[1], m[2], m[3]),
-            std=(s[0], s[1], s[2], s[3]),
-            uncertainty=float(sum(v[i] for i in UNCERTAINTY_AXES)),
-            version=self.version,
-        )
+        return Estimate.of(mean, var, self.version)
 
     def estimate_batch(self, x: NDArray[Any]) -> BatchEstimate:
         """Estimates for every row of X (N, n_in), e.g. a whole flight for calibration."""
