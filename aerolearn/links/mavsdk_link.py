@@ -253,9 +253,10 @@ class MavsdkLink(MavsdkCalls):
 
     def _push_velocity(self, sp: Any) -> None:
         """In the executor thread: send ``sp`` only if still streaming *now*. A call queued
-        behind other executor work (inference, checkpoints) can run after the episode ended;
-        unguarded, its velocity setpoint replaced the next episode's fly-to position setpoint
-        in MAVSDK's re-send and PX4 held position instead of flying to the start."""
+        behind other executor work (inference, checkpoints) can run after the episode ended,
+        and its velocity setpoint would then replace the next fly-to's position setpoint in
+        MAVSDK's re-send. (Suspected for issue 9's fly-to stall; the cause there was PX4's
+        drifted height, see :meth:`_ground_down_m`, but the race is real.)"""
         off = self._s.get("offboard")
         if self._streaming and off is not None:
             off.set_velocity_body(sp)
