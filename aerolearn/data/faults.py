@@ -6,7 +6,9 @@ what the registered probes report to the JSON file ``AEROLEARN_FAULT_REPORT`` (i
 SIGKILL the process. Points: ``parquet-write`` (an episode's Parquet temp file written, not
 yet renamed), ``meta-write`` (``episodes.jsonl`` replaced, ``.info.json.tmp`` written, not
 yet renamed), ``checkpoint-write`` (a policy version's temp directory complete, not yet
-renamed: the end of a training).
+renamed: the end of a training). ``AEROLEARN_FAULT_UNTIL=<probe>.<key>`` then also waits
+(up to 60 s) until that probe reports a value for ``key`` (e.g. ``recorder.episode``: an
+episode is open), so a test kills at a state of the flight, not at a guess of wall time.
 Unset, as always outside tests, a point costs one environment lookup per episode.
 """
 
@@ -29,12 +31,24 @@ def register_probe(name: str, probe: Callable[[], Any]) -> None:
     _probes[name] = probe
 
 
+def _wait_until(probe: str, key: str, timeout_s: float = 60.0) -> None:
+    """Poll ``_probes[probe]()[key]`` until it is not None (bounded: a test helper)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if probe in _probes and _probes[probe]().get(key) is not None:
+            return
+        time.sleep(0.002)
+
+
 def fault_point(point: str) -> None:
     """Kill the process here if the environment asks for this point (once)."""
     if os.environ.get("AEROLEARN_FAULT_KILL_AT") != point or _fired.is_set():
         return
     _fired.set()
     time.sleep(float(os.environ.get("AEROLEARN_FAULT_DELAY_S", "0")))
+    until = os.environ.get("AEROLEARN_FAULT_UNTIL")
+    if until:
+        _wait_until(*until.split(".", 1))
     report = os.environ.get("AEROLEARN_FAULT_REPORT")
     if report:
         data = {"point": point, **{k: p() for k, p in list(_probes.items())}}

@@ -1,8 +1,11 @@
 """The ground-station view in a real headless Chromium against a running daemon.
 
-A lockstep SITL session (seed 0: 1 demonstration → training → 1 rollout → 1 intervention)
-with ``[view] enabled``; the page is opened by ``tools/browser/view_page.mjs`` (puppeteer-core
-driving @sparticuz/chromium, installed by ``make setup`` from tools/browser/package-lock.json)
+A realtime-paced SITL session (seed 0: 1 demonstration → training → 1 rollout → 1
+intervention) with ``[view] enabled``: paced by the wall clock, as the page is, so a loaded
+machine that starves the browser cannot fly the policy's episodes past it between two
+samples (lockstep did, once, on CI: 2 policy samples). The page is opened by
+``tools/browser/view_page.mjs`` (puppeteer-core driving @sparticuz/chromium, installed by
+``make setup`` from tools/browser/package-lock.json)
 and sampled inside animation frames, right after the page has drawn. What the header and the
 outcomes table show is compared with the daemon's record (Parquet dataset, episodes.jsonl);
 a PNG is taken mid-flight (``AEROLEARN_VIEW_SCREENSHOT=docs/view.png`` keeps a copy).
@@ -58,7 +61,8 @@ def _cfg() -> AppConfig:
     cfg = load_settings("configs/sitl.toml")
     return replace(
         cfg,
-        link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=10.0)),
+        link=replace(cfg.link, pacing="realtime",
+                     sim=replace(cfg.link.sim, max_episode_s=10.0)),
         session=replace(cfg.session, demos=1, rollouts=1, intervention_episodes=1,
                         final_rollouts=False, live_status=False),
         trainer=replace(cfg.trainer, initial_epochs=3, intervention_epochs=2),

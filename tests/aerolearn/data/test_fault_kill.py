@@ -2,9 +2,11 @@
 
 The fault hook (aerolearn.data.faults) stops the thread that reached the point for 0.3 s of
 wall time (the rest of the daemon flies on), records how many ticks the recorder had taken,
-and SIGKILLs the process. Lockstep flies many times faster than the wall clock, so those
-0.3 s are seconds of flight: the next episode's ticks must not wait behind the previous
-episode's files, and at most 1 s of episode time (50 ticks at 50 Hz) may be lost.
+and SIGKILLs the process once an episode is open again (``AEROLEARN_FAULT_UNTIL``: at a
+fast machine the next episode may already have ended within the 0.3 s). Lockstep flies many
+times faster than the wall clock, so those 0.3 s are seconds of flight: the next episode's
+ticks must not wait behind the previous episode's files, and at most 1 s of episode time
+(50 ticks at 50 Hz) may be lost.
 """
 
 from __future__ import annotations
@@ -45,13 +47,15 @@ TICK_HZ = 50.0
 
 
 def _run(tmp_path: Path, point: str | None, demos: int = 3, rollouts: int = 0,
-         ) -> tuple[subprocess.CompletedProcess[str], dict[str, object]]:
+         until: str = "") -> tuple[subprocess.CompletedProcess[str], dict[str, object]]:
     cfg, report = tmp_path / "ls.toml", tmp_path / "fault.json"
     cfg.write_text(CONFIG.format(demos=demos, rollouts=rollouts))
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     if point is not None:
         env |= {"AEROLEARN_FAULT_KILL_AT": point, "AEROLEARN_FAULT_DELAY_S": "0.3",
                 "AEROLEARN_FAULT_REPORT": str(report)}
+        if until:
+            env["AEROLEARN_FAULT_UNTIL"] = until
     proc = subprocess.run(
         [sys.executable, "-m", "aerolearn.cli", "run", "--config", str(cfg),
          "--data-dir", str(tmp_path / "run")], env=env, capture_output=True, text=True,
@@ -62,7 +66,7 @@ def _run(tmp_path: Path, point: str | None, demos: int = 3, rollouts: int = 0,
 @pytest.mark.parametrize("point", ["meta-write", "parquet-write"])
 def test_kill9_while_an_episode_is_stored_loses_at_most_one_second_of_flight(
         tmp_path: Path, point: str) -> None:
-    proc, report = _run(tmp_path, point)
+    proc, report = _run(tmp_path, point, until="recorder.episode")
     assert proc.returncode == -signal.SIGKILL, proc.stdout + proc.stderr
     at_kill = report["recorder"]
     assert isinstance(at_kill, dict)
