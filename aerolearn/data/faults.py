@@ -48,7 +48,8 @@ def fault_point(point: str) -> None:
     time.sleep(float(os.environ.get("AEROLEARN_FAULT_DELAY_S", "0")))
     until = os.environ.get("AEROLEARN_FAULT_UNTIL")
     if until:
-        _wait_until(*until.split(".", 1))
+        probe, _, key = until.partition(".")
+        _wait_until(probe, key)
     report = os.environ.get("AEROLEARN_FAULT_REPORT")
     if report:
         data = {"point": point, **{k: p() for k, p in list(_probes.items())}}

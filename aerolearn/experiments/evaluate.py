@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from aerolearn.control import BASELINES, ControlInput, LandingController
 from aerolearn.core.types import LandingOutcome, StartPose, VehicleState, VelocityCommand
 from aerolearn.daemon.envelope import EnvelopeConfig, apply_envelope
+from aerolearn.learning.checkpoint import Checkpoint
 from aerolearn.learning.features import FeatureSpec, state_matrix
 from aerolearn.learning.policy import Model
 from sitl.batched import BatchedSim
@@ -163,6 +164,17 @@ def policy_actor(model: Model, spec: FeatureSpec,
         return np.asarray(forward(policy_inputs(obs, spec)), dtype=np.float64)
 
     return act
+
+
+def checkpoint_actor(ck: Checkpoint) -> Actor:
+    """What the daemon flies for ``ck``: its deterministic forward pass, or for an ensemble
+    checkpoint (``[policy] uncertainty = "ensemble"``) the mean of all its members."""
+    if not ck.members:
+        return policy_actor(ck.model, ck.spec)
+    from aerolearn.learning.ensemble import EnsembleEstimator
+
+    est = EnsembleEstimator(ck.ensemble, version=ck.version, pin=False, dtype=np.float64)
+    return policy_actor(ck.model, ck.spec, lambda x: est.estimate_batch(x).mean)
 
 
 def baseline_actor(factory: Callable[[], LandingController], n: int) -> Actor:
@@ -354,7 +366,7 @@ def cmd_evaluate(policies: str, config: str, *, n: int, seed: int, pad_motion: s
     pad = PadConfig(motion="static") if pad_motion == "static" else PadConfig(
         motion="line", speed_mps=speed)
     def make_policy(_n: int) -> Actor:
-        return policy_actor(ck.model, ck.spec)
+        return checkpoint_actor(ck)
 
     actors: dict[str, Callable[[int], Actor]] = {f"policy v{ck.version}": make_policy}
     actors.update(baseline_actors(baselines))

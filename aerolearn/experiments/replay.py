@@ -36,6 +36,7 @@ from aerolearn.core.types import EpisodeKind, Source
 from aerolearn.data.buffer import SampleColumns
 from aerolearn.data.dataset import ACTION_NAMES
 from aerolearn.learning.checkpoint import Checkpoint
+from aerolearn.learning.ensemble import EnsembleEstimator
 from aerolearn.learning.uncertainty import MCDropoutEstimator
 
 Arr = NDArray[np.float64]
@@ -60,21 +61,32 @@ class Replay:
     action: Arr  # the replayed policy action
     std: Arr | None  # replayed MC std (None with dropout off)
     uncertainty: Arr | None
+    members: int = 0  # an ensemble checkpoint's members (then mc_samples is 0)
 
     @property
     def mode(self) -> str:
+        if self.members:
+            return f"ensemble of {self.members} members"
         return f"MC dropout, {self.mc_samples} passes" if self.mc_samples else "dropout off"
 
 
 def replay_columns(cols: SampleColumns, ckpt: Checkpoint, *, mc_samples: int = 0,
                    seed: int = 0, episode: int = -1,
                    kind: EpisodeKind = EpisodeKind.AUTONOMOUS) -> Replay:
-    """Every tick's recorded state through ``ckpt``'s policy (rows with NaN states: NaN)."""
+    """Every tick's recorded state through ``ckpt``'s policy (rows with NaN states: NaN).
+    An ensemble checkpoint replays as the daemon flies it: the members' mean and spread
+    (``mc_samples`` is then not used)."""
     x = cols.state.astype(np.float64)
     std = unc = None
-    if mc_samples:
-        est = MCDropoutEstimator(ckpt.model, version=ckpt.version, samples=mc_samples,
-                                 masks="bank", seed=seed)
+    if ckpt.members or mc_samples:
+        est: EnsembleEstimator | MCDropoutEstimator
+        if ckpt.members:
+            est = EnsembleEstimator(ckpt.ensemble, version=ckpt.version, pin=False,
+                                    dtype=np.float64)
+            mc_samples = 0
+        else:
+            est = MCDropoutEstimator(ckpt.model, version=ckpt.version, samples=mc_samples,
+                                     masks="bank", seed=seed)
         batch = est.estimate_batch(x) if len(x) else None
         action = batch.mean if batch is not None else np.empty((0, 4))
         std = batch.std if batch is not None else np.empty((0, 4))
@@ -85,7 +97,8 @@ def replay_columns(cols: SampleColumns, ckpt: Checkpoint, *, mc_samples: int = 0
     f64 = np.float64
     return Replay(episode, kind, ckpt.version, mc_samples, versions, cols.t_s.astype(f64),
                   cols.source.copy(), cols.action.astype(f64), cols.policy_mean.astype(f64),
-                  cols.policy_std.astype(f64), cols.uncertainty.astype(f64), action, std, unc)
+                  cols.policy_std.astype(f64), cols.uncertainty.astype(f64), action, std, unc,
+                  len(ckpt.members) + 1 if ckpt.members else 0)
 
 
 def rms(a: Arr, b: Arr, rows: NDArray[np.bool_]) -> tuple[int, Arr]:

@@ -47,6 +47,7 @@ from aerolearn.experiments.evaluate import (
     Actor,
     BatchedFleet,
     baseline_actor,
+    checkpoint_actor,
     enveloped,
     policy_inputs,
 )
@@ -55,6 +56,8 @@ from aerolearn.experiments.scenarios import Scenario, Suite
 from aerolearn.experiments.uncertainty_data import CAL_MAX_STATES, load_session
 from aerolearn.experiments.uncertainty_metrics import replay_cue
 from aerolearn.learning.checkpoint import Checkpoint
+from aerolearn.learning.ensemble import EnsembleEstimator
+from aerolearn.learning.policy_runtime import Estimator
 from aerolearn.learning.uncertainty import MCDropoutEstimator
 from sitl.world.starts import ring_starts
 
@@ -94,7 +97,10 @@ def seed_policies(seed_dir: Path, cfg: AppConfig, samples: int) -> SeedPolicies:
                         calibrate(u, lv.calibrate_quantiles, lv.calibrate_buzzer_quantile))
 
 
-def _estimator(ck: Checkpoint, samples: int, cfg: AppConfig) -> MCDropoutEstimator:
+def _estimator(ck: Checkpoint, samples: int, cfg: AppConfig) -> Estimator:
+    """The checkpoint's own estimator: its ensemble, or MC dropout with ``samples`` passes."""
+    if ck.members:
+        return EnsembleEstimator(ck.ensemble, version=ck.version, pin=False, dtype=np.float64)
     return MCDropoutEstimator(ck.model, version=ck.version, samples=samples, masks="bank",
                               seed=cfg.policy.seed + ck.version, pin=False)
 
@@ -112,7 +118,7 @@ def make_fleet(sc: Scenario, starts: list[Any], seed: int, stale_s: float) -> Ca
 
 
 def fly_controller(fleet: CameraFleet, actor: Actor, cfg: AppConfig, *,
-                   policy: Checkpoint | None = None, est: MCDropoutEstimator | None = None,
+                   policy: Checkpoint | None = None, est: Estimator | None = None,
                    every: int = 2) -> tuple[list[Any], list[tuple[np.ndarray, np.ndarray]]]:
     """Fly until all are done; per vehicle the (t, u) of its scored ticks (policies)."""
     dt, n = 1.0 / cfg.run.tick_hz, fleet.n
@@ -132,13 +138,6 @@ def fly_controller(fleet: CameraFleet, actor: Actor, cfg: AppConfig, *,
         tick += 1
     tracks = [(np.array([t for t, _ in s]), np.array([u for _, u in s])) for s in scored]
     return fleet.outcomes(), tracks
-
-
-def _policy_actor(ck: Checkpoint) -> Actor:
-    def act(obs: Any, dt_s: float) -> np.ndarray:
-        return np.asarray(ck.model.predict(policy_inputs(obs, ck.spec)), dtype=np.float64)
-
-    return act
 
 
 def _rows(sc: Scenario, seed: int, name: str, starts: list[Any], outcomes: list[Any],
@@ -184,7 +183,7 @@ def fly_scenario(sc: Scenario, seed: int, pol: SeedPolicies, suite: Suite, cfg: 
         fleet = make_fleet(sc, starts, seed, cfg.telemetry.stale_s)
         if name in ("demo", "rai"):
             ck = pol.demo if name == "demo" else pol.rai
-            outs, tracks = fly_controller(fleet, _policy_actor(ck), cfg, policy=ck,
+            outs, tracks = fly_controller(fleet, checkpoint_actor(ck), cfg, policy=ck,
                                           est=_estimator(ck, st.mc_samples, cfg),
                                           every=st.cue_every_ticks)
             rows += _rows(sc, seed, name, starts, outs, tracks, fleet, cfg, pol.thresholds)

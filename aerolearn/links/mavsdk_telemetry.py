@@ -11,6 +11,7 @@ heading frame) read in one place and can be checked with plain objects.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections import deque
 from typing import Any
@@ -19,6 +20,7 @@ from aerolearn.core.clock import Clock
 from aerolearn.core.types import TargetState, VehicleState
 from aerolearn.links.mavlink_target import VehiclePose, landing_target_to_heading
 
+log = logging.getLogger("aerolearn.links.mavsdk")
 GRAVITY_MPS2 = 9.80665
 ON_GROUND = 1  # MAVSDK LandedState: 0 UNKNOWN, 1 ON_GROUND, 2 IN_AIR, 3 TAKING_OFF, 4 LANDING
 # A downward range a little below the sensor's minimum is the ground closer than that
@@ -51,6 +53,8 @@ class MavsdkTelemetry:
         self.landed_state = 0
         self.flight_mode = ""
         self.dropped_targets = 0
+        self.rejected_ranges = 0
+        self._t_range_warned = -math.inf
         self.texts: deque[tuple[float, str]] = deque(maxlen=32)  # (t_s, STATUSTEXT / event)
 
     @property
@@ -78,8 +82,16 @@ class MavsdkTelemetry:
         dist, lo = d.current_distance_m, d.minimum_distance_m
         if d.maximum_distance_m < dist <= WRAP_M and WRAP_M - dist <= RANGE_BELOW_MIN_SLACK_M:
             dist = dist - WRAP_M  # a wrapped small negative: the ground, below the minimum
+        now = self.clock.now()
         if math.isfinite(dist) and lo - RANGE_BELOW_MIN_SLACK_M <= dist <= d.maximum_distance_m:
-            self.range = (self.clock.now(), max(dist, lo))
+            self.range = (now, max(dist, lo))
+            return
+        self.rejected_ranges += 1
+        if now - self._t_range_warned >= 10.0:  # say what the sensor sent, not just "stale"
+            self._t_range_warned = now
+            log.warning("distance sensor reading %.3f m outside [%.2f, %.2f] m: no altitude "
+                        "from it (%d such readings so far)", d.current_distance_m, lo,
+                        d.maximum_distance_m, self.rejected_ranges)
 
     def on_imu(self, imu: Any) -> None:
         """Specific force (FRD) rotated to world-down by roll and pitch, then up minus g."""

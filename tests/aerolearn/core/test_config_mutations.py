@@ -158,8 +158,6 @@ def test_every_numeric_key_set_to_minus_1e12_is_refused_naming_it(name: str) -> 
 
 # Values of the right type and sign that are still wrong: (key, value, words in the message)
 WRONG_FOR_THE_SESSION: list[tuple[str, Any, str]] = [
-    ("policy.dropout_p", 0.0, "MC-dropout"),
-    ("policy.dropout_layers", 0, "MC-dropout"),
     ("trainer.val_fraction", 0.0, "validation gate"),
     ("cue_levels.calibrate_quantiles", [0.5, 2.0, 3.0], "quantile"),
     ("cue_levels.calibrate_quantiles", [0.9, 0.8, 0.95], "increasing"),
@@ -183,6 +181,10 @@ SIM_ONLY: list[tuple[str, Any, str]] = [
     ("link.sim.vehicle_file", "configs", "not a regular file"),
     ("link.sim.vehicle_file", "configs/nope.toml", "not found"),
 ]
+MC_DROPOUT_ONLY: list[tuple[str, Any, str]] = [  # an ensemble has its spread without dropout
+    ("policy.dropout_p", 0.0, "MC-dropout"),
+    ("policy.dropout_layers", 0, "MC-dropout"),
+]
 ROSFLIGHT_ONLY: list[tuple[str, Any, str]] = [
     ("link.reef.u.kp", 0.0, "uncontrolled"),
     ("link.reef.yaw.kp", 0.0, "uncontrolled"),
@@ -194,6 +196,8 @@ def _wrong_rows() -> list[tuple[str, str, Any, str]]:
     for name in SHIPPED:
         link = _document(name).get("link", {}).get("type", "sim")
         extra = SIM_ONLY if link == "sim" else ROSFLIGHT_ONLY if link == "rosflight" else []
+        if _document(name).get("policy", {}).get("uncertainty", "mc_dropout") == "mc_dropout":
+            extra = extra + MC_DROPOUT_ONLY
         rows.extend((name, k, v, w) for k, v, w in WRONG_FOR_THE_SESSION + extra)
     return rows
 

@@ -16,6 +16,7 @@ from aerolearn.cues.levels import CueMemory, CueState, step_cue
 from aerolearn.daemon.app import open_daemon
 from aerolearn.daemon.settings import load_settings
 from aerolearn.data.dataset import episode_files, read_episode
+from aerolearn.experiments.replay import replay_columns
 from aerolearn.experiments.session import Phase, run_phases
 from aerolearn.learning.checkpoint import PolicyStore
 from aerolearn.learning.ensemble import EnsembleEstimator
@@ -61,6 +62,12 @@ def test_ensemble_session_trains_calibrates_and_flies(tmp_path: Path) -> None:
     # What was recorded is the ensemble's spread at the recorded state (deterministic).
     again = EnsembleEstimator(ckpt.ensemble, pin=False).estimate_batch(cols.state[pol])
     np.testing.assert_allclose(u, again.uncertainty, rtol=1e-3, atol=1e-9)
+    # `aerolearn replay` replays the ensemble as flown: its mean is the recorded action.
+    rep = replay_columns(cols, ckpt)
+    assert rep.mode == f"ensemble of {K} members"
+    assert rep.uncertainty is not None
+    np.testing.assert_allclose(rep.action[pol], cols.policy_mean[pol], rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(rep.uncertainty[pol], u, rtol=1e-3, atol=1e-9)
     # The LEDs shown are the debounced cue of that uncertainty at the calibrated thresholds.
     mem = CueMemory(shown=CueState(n_leds=th.n_leds))
     leds = []

@@ -171,3 +171,36 @@ def test_a_corrupt_members_file_is_refused_and_skipped_by_the_store(tmp_path: Pa
     assert scan.checkpoint is not None and scan.checkpoint.version == 1
     assert [r.version for r in scan.refused] == [2]
     assert MEMBERS_FILE in scan.refused[0].reason and "sha256" in scan.refused[0].reason
+
+
+def test_batched_evaluation_flies_an_ensemble_checkpoint_as_the_daemon_does() -> None:
+    """evaluate / the scenario suite fly the members' mean (what the daemon's estimator
+    returns as the action), not member 0 alone."""
+    from aerolearn.experiments.evaluate import Observations, checkpoint_actor, policy_inputs
+
+    ck = _ckpt()
+    rng = np.random.default_rng(4)
+    n = 64
+    obs = Observations(0.0, rng.uniform(-3, 3, (n, 3)), rng.uniform(-np.pi, np.pi, n),
+                       rng.uniform(0.1, 2.5, n), np.zeros((n, 3)), rng.normal(0, 0.5, (n, 3)))
+    act = checkpoint_actor(ck)(obs, 0.02)
+    x = policy_inputs(obs, ck.spec)
+    est = make_estimator(ck, pin=False)
+    want = np.array([est.estimate(row).mean for row in x])
+    np.testing.assert_allclose(act, want, rtol=1e-4, atol=1e-6)
+    member0 = ck.model.predict(x)
+    assert np.abs(act - member0).max() > 1e-3  # the members differ: the mean is not member 0
+
+
+@pytest.mark.parametrize(("name", "estimator"), [
+    ("px4.toml", "ensemble"), ("rosflight.toml", "ensemble"),  # the field configurations
+    ("sitl.toml", "mc_dropout"), ("px4-sih.toml", "mc_dropout"),  # the paper's sessions
+    ("rosflight-sil.toml", "mc_dropout")])
+def test_the_shipped_configs_fly_the_estimator_the_readme_names(name: str,
+                                                                estimator: str) -> None:
+    from aerolearn.daemon.settings import load_settings
+
+    cfg = load_settings(ROOT / "configs" / name)
+    assert cfg.policy.uncertainty == estimator
+    if estimator == "ensemble":
+        assert cfg.policy.ensemble_members == 5
