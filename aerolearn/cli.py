@@ -94,8 +94,9 @@ def _parser() -> Parser:
                      help="scenarios: a suite in configs/scenarios/ by name, or a TOML path "
                      "(default: %(default)s)")
     exp.add_argument("--ray", action="store_true",
-                     help="one Ray task per seed on a local Ray with this machine's CPUs "
-                     "(needs the [ray] extra; default: serial)")
+                     help="one Ray task per seed (scenarios: then per seed and scenario) on a "
+                     "local Ray with this machine's CPUs (needs the [ray] extra; default: "
+                     "serial)")
     exp.add_argument("--ray-address", default=None, metavar="ADDR",
                      help="join the Ray cluster at ADDR (HOST:PORT of `ray start --head`, or "
                      "auto) instead of starting one (default: none)")
@@ -231,8 +232,14 @@ def _dispatch(args: argparse.Namespace) -> int:
         if args.which == "scenarios":
             from aerolearn.experiments.scenario_run import cmd_scenarios
 
+            use_ray = bool(args.ray or args.ray_address)
+            if use_ray:  # bad Ray flags fail here, one line, before any work
+                from aerolearn.experiments.ray_engine import RayEngine
+
+                RayEngine.checked(args.ray_address)
             return cmd_scenarios(args.config, args.out, args.seeds, args.suite,
-                                 quick=args.quick)
+                                 quick=args.quick, use_ray=use_ray,
+                                 ray_address=args.ray_address)
         from aerolearn.experiments.experiment import cmd_experiment, run_serial
 
         engine = run_serial

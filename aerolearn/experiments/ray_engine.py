@@ -1,13 +1,18 @@
-"""``aerolearn experiment paper --ray``: the seeds as Ray tasks, locally or on a cluster.
+"""``aerolearn experiment paper|scenarios --ray``: Ray tasks, locally or on a cluster.
 
-One task per seed (the unit the protocol resumes by). A task needs the repository
-installed where it runs and nothing else: it receives the configuration as a value and the
-seed folder's files as bytes (empty for a fresh seed, the partial folder for an interrupted
-one), flies the seed in a temporary folder of its own with the serial code
+The paper protocol: one task per seed (the unit the protocol resumes by). A task needs the
+repository installed where it runs and nothing else: it receives the configuration as a
+value and the seed folder's files as bytes (empty for a fresh seed, the partial folder for
+an interrupted one), flies the seed in a temporary folder of its own with the serial code
 (:func:`aerolearn.experiments.experiment.run_seed`), and returns every file of the finished
 seed folder as bytes — no shared filesystem. The driver writes them into ``--out`` in the
 serial layout, ``done.json`` last, as each task finishes; seeds already done are not
 submitted again. Tables and figures are then written exactly as on the serial path.
+
+The scenario suite: those seeds first, then one task per (seed, scenario) still to fly
+(:func:`run_scenarios_on_ray`): it receives the finished seed folder (put in the object
+store once per seed) and returns the scenario's ``seed_XXX/NAME.json`` document, which
+the driver stores as it arrives, so the suite resumes per task.
 
 Threads: every worker gets OMP/MKL/OpenBLAS = 1 (the job's runtime_env) and one torch
 thread (the daemon pins it), as the serial run does; a task reserves one CPU.
@@ -235,11 +240,11 @@ class RayEngine:
         return run_seeds_on_ray(cfg, out, todo, self.address)
 
 
-def _result(ray: ModuleType, ref: Any, seed: int) -> SeedPayload:
+def _result(ray: ModuleType, ref: Any, seed: int) -> Any:
     """A finished task's payload; its own exception re-raised, Ray's (a worker that died,
     a lost object) as one line naming the seed."""
     try:
-        pay: SeedPayload = ray.get(ref)
+        pay = ray.get(ref)
     except ray.exceptions.RayTaskError as exc:
         raise _cause(exc) from None
     except ray.exceptions.RayError as exc:
@@ -266,7 +271,7 @@ def run_seeds_on_ray(cfg: AppConfig, out: Path, todo: list[int], address: str | 
                 progress.tick()
                 for ref in ready:
                     pending_seed = pending.pop(ref)
-                    pay = _result(ray, ref, pending_seed)
+                    pay: SeedPayload = _result(ray, ref, pending_seed)
                     unpack_dir(pay.files, seed_dir(out, pay.seed))
                     summaries.append(pay.summary)
                     progress.finished(pay.task_s, f"  seed {pay.seed} on {pay.host} "
@@ -276,3 +281,62 @@ def run_seeds_on_ray(cfg: AppConfig, out: Path, todo: list[int], address: str | 
                 with contextlib.suppress(Exception):
                     ray.cancel(ref, force=True)
     return summaries
+
+
+# ---- the scenario suite: one task per (seed, scenario) ---------------------------------
+
+@dataclass(frozen=True)
+class ScenarioPayload:
+    """A (seed, scenario) task's result: its ``seed_XXX/NAME.json`` document."""
+
+    doc: dict[str, Any]
+    host: str
+    task_s: float
+
+
+def scenario_task(cfg: AppConfig, seed: int, name: str, suite: Any,
+                  files: dict[str, bytes]) -> ScenarioPayload:
+    """Fly one scenario of a finished paper seed (its folder as ``files``) on a worker."""
+    from aerolearn.experiments.scenario_run import scenario_doc, seed_policies
+
+    t0 = time.perf_counter()
+    os.environ.update(THREAD_ENV)
+    sc = next(sc for sc in suite.scenarios if sc.name == name)
+    with tempfile.TemporaryDirectory(prefix=f"aerolearn-seed{seed:03d}-{name}-") as tmp:
+        root = seed_dir(Path(tmp), seed)
+        unpack_dir(files, root)
+        pol = seed_policies(root, cfg, suite.settings.mc_samples)
+        doc = scenario_doc(sc, seed, pol, suite, cfg)
+    return ScenarioPayload(doc, socket.gethostname(), time.perf_counter() - t0)
+
+
+def run_scenarios_on_ray(cfg: AppConfig, out: Path, jobs: list[tuple[int, str]], suite: Any,
+                         address: str | None, stream: TextIO = sys.stderr,
+                         ) -> Iterator[dict[str, Any]]:
+    """One task per (seed, scenario) in ``jobs``; yields each document as its task returns
+    (the caller stores it at once: resumable per task). Each seed folder goes to the
+    object store once and is shared by that seed's tasks."""
+    if not jobs:
+        return
+    with ray_session(address) as (ray, cpus):
+        task = ray.remote(num_cpus=1)(scenario_task)
+        cfg_ref, suite_ref = ray.put(cfg), ray.put(suite)
+        folders = {s: ray.put(pack_dir(seed_dir(out, s))) for s in sorted({s for s, _ in jobs})}
+        pending = {task.remote(cfg_ref, s, name, suite_ref, folders[s]): (s, name)
+                   for s, name in jobs}
+        progress = TaskProgress(len(jobs), cpus, stream)
+        stream.write(progress.line("  started") + "\n")
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                progress.tick()
+                for ref in ready:
+                    seed, name = pending.pop(ref)
+                    pay: ScenarioPayload = _result(ray, ref, seed)
+                    progress.finished(pay.task_s, f"  seed {seed} {name} on {pay.host} "
+                                      f"({pay.task_s:.1f} s)")
+                    yield pay.doc
+        finally:  # Ctrl-C, a failed task or the caller stopped: nothing left running
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)

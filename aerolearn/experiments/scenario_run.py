@@ -209,48 +209,83 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def scenario_doc(sc: Scenario, seed: int, pol: SeedPolicies, suite: Suite,
+                 cfg: AppConfig) -> dict[str, Any]:
+    """Fly one (seed, scenario) and return its ``seed_XXX/NAME.json`` document."""
+    t0 = time.perf_counter()
+    rows = fly_scenario(sc, seed, pol, suite, cfg)
+    return {"scenario": sc.name, "seed": seed, "fingerprint": fingerprint(sc, suite, pol),
+            "description": sc.description, "demo_version": pol.demo.version,
+            "rai_version": pol.rai.version, "wall_s": time.perf_counter() - t0,
+            "episodes": rows}
+
+
+def todo_scenarios(out: Path, seed: int, suite: Suite, pol: SeedPolicies,
+                   log: Callable[[str], None] = print) -> list[Scenario]:
+    """The seed's scenarios with no result, or one whose fingerprint changed."""
+    folder = out / "scenarios" / f"seed_{seed:03d}"
+    todo = []
+    for sc in suite.scenarios:
+        path = folder / f"{sc.name}.json"
+        if path.exists():
+            if json.loads(path.read_text()).get("fingerprint") == fingerprint(sc, suite, pol):
+                continue
+            log(f"  seed {seed} {sc.name}: scenario or policies changed; flying it again")
+        todo.append(sc)
+    return todo
+
+
+def store_doc(out: Path, doc: dict[str, Any], log: Callable[[str], None] = print) -> None:
+    """Write one (seed, scenario) document (atomically) and say what it holds."""
+    folder = out / "scenarios" / f"seed_{doc['seed']:03d}"
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_json(folder / f"{doc['scenario']}.json", doc)
+    rows = doc["episodes"]
+    log(f"  seed {doc['seed']} {doc['scenario']}: {len(rows)} episodes, "
+        f"{sum(r['success'] for r in rows)} within 15 cm ({doc['wall_s']:.1f} s)")
+
+
 def run_seed_scenarios(out: Path, seed: int, suite: Suite, cfg: AppConfig,
                        log: Callable[[str], None] = print) -> int:
     """Fly the seed's missing (or changed) scenarios; returns how many were flown."""
     pol = seed_policies(out / f"seed_{seed:03d}", cfg, suite.settings.mc_samples)
-    folder = out / "scenarios" / f"seed_{seed:03d}"
-    folder.mkdir(parents=True, exist_ok=True)
-    flown = 0
-    for sc in suite.scenarios:
-        path, fp = folder / f"{sc.name}.json", fingerprint(sc, suite, pol)
-        if path.exists():
-            old = json.loads(path.read_text())
-            if old.get("fingerprint") == fp:
-                continue
-            log(f"  seed {seed} {sc.name}: scenario or policies changed; flying it again")
-        t0 = time.perf_counter()
-        rows = fly_scenario(sc, seed, pol, suite, cfg)
-        _write_json(path, {"scenario": sc.name, "seed": seed, "fingerprint": fp,
-                           "description": sc.description, "demo_version": pol.demo.version,
-                           "rai_version": pol.rai.version,
-                           "wall_s": time.perf_counter() - t0, "episodes": rows})
-        ok = sum(r["success"] for r in rows)
-        log(f"  seed {seed} {sc.name}: {len(rows)} episodes, {ok} within 15 cm "
-            f"({time.perf_counter() - t0:.1f} s)")
-        flown += 1
-    return flown
+    todo = todo_scenarios(out, seed, suite, pol, log)
+    for sc in todo:
+        store_doc(out, scenario_doc(sc, seed, pol, suite, cfg), log)
+    return len(todo)
 
 
-def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite) -> list[dict[str, Any]]:
-    """Paper seeds (reused or run), then every (seed, scenario) missing, then the report."""
-    from aerolearn.experiments.experiment import run_experiment
+def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite, *,
+                  ray_address: str | None = None, use_ray: bool = False,
+                  ) -> list[dict[str, Any]]:
+    """Paper seeds (reused or run), then every (seed, scenario) missing, then the report.
+    With ``use_ray``: the paper seeds as one Ray task each, then one task per (seed,
+    scenario) (:func:`aerolearn.experiments.ray_engine.run_scenarios_on_ray`)."""
+    from aerolearn.experiments.experiment import run_experiment, run_serial
     from aerolearn.experiments.scenario_report import write_report
 
     if seeds < 1:
         raise ConfigError("--seeds", f"got {seeds}; must be >= 1", value=seeds)
-    run_experiment(cfg, out, seeds)
+    if not use_ray:
+        run_experiment(cfg, out, seeds, engine=run_serial)
+        for s in range(seeds):
+            run_seed_scenarios(out, s, suite, cfg)
+        return write_report(out, suite)
+    from aerolearn.experiments.ray_engine import RayEngine, run_scenarios_on_ray
+
+    run_experiment(cfg, out, seeds, engine=RayEngine.checked(ray_address))
+    jobs = []
     for s in range(seeds):
-        run_seed_scenarios(out, s, suite, cfg)
+        pol = seed_policies(out / f"seed_{s:03d}", cfg, suite.settings.mc_samples)
+        jobs += [(s, sc.name) for sc in todo_scenarios(out, s, suite, pol)]
+    for doc in run_scenarios_on_ray(cfg, out, jobs, suite, ray_address):
+        store_doc(out, doc)
     return write_report(out, suite)
 
 
 def cmd_scenarios(config: str, out: str, seeds: int, suite_name: str, *,
-                  quick: bool = False) -> int:
+                  quick: bool = False, use_ray: bool = False,
+                  ray_address: str | None = None) -> int:
     """``aerolearn experiment scenarios``: the suite is checked before anything flies."""
     from dataclasses import replace
 
@@ -268,7 +303,7 @@ def cmd_scenarios(config: str, out: str, seeds: int, suite_name: str, *,
     print(f"scenario suite {suite.name}: {len(suite.scenarios)} scenarios, "
           f"{suite.settings.starts} starts x {len(suite.settings.controllers)} controllers, "
           f"{seeds} seed(s)", flush=True)
-    run_scenarios(cfg, Path(out), seeds, suite)
+    run_scenarios(cfg, Path(out), seeds, suite, use_ray=use_ray, ray_address=ray_address)
     print((Path(out) / "scenarios" / "summary.md").read_text())
     print(f"scenarios finished in {time.perf_counter() - t0:.1f} s; outputs in "
           f"{Path(out) / 'scenarios'}")

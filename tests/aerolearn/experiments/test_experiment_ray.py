@@ -256,3 +256,45 @@ def _interrupt_while_running(proc: subprocess.Popen[str]) -> tuple[int, str]:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
+
+
+def test_the_scenario_suite_on_ray_gives_the_serial_documents(
+        runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The smoke suite over the two finished seeds: one Ray task per (seed, scenario), the
+    documents equal to the serial ones but for their wall time; then resuming flies nothing."""
+    import shutil
+
+    from aerolearn.experiments.scenario_run import run_scenarios
+    from aerolearn.experiments.scenarios import REPO, load_suite
+
+    cfg = _cfg()
+    suite = load_suite("smoke", cfg.link.sim, REPO)  # type: ignore[attr-defined]
+    serial, on_ray = tmp_path / "serial", tmp_path / "ray"
+    for dst in (serial, on_ray):
+        shutil.copytree(runs[0], dst)
+    run_scenarios(cfg, serial, 2, suite)
+    err = io.StringIO()
+    from aerolearn.experiments import ray_engine
+
+    real = ray_engine.run_scenarios_on_ray
+    calls: list[list[tuple[int, str]]] = []
+
+    def spy(cfg_: AppConfig, out: Path, jobs: list[tuple[int, str]], suite_: object,
+            address: str | None, stream: object = err) -> object:
+        calls.append(list(jobs))
+        return real(cfg_, out, jobs, suite_, address, stream=err)
+
+    monkeypatch.setattr(ray_engine, "run_scenarios_on_ray", spy)
+    run_scenarios(cfg, on_ray, 2, suite, use_ray=True)
+    run_scenarios(cfg, on_ray, 2, suite, use_ray=True)  # all stored: no task
+    names = [sc.name for sc in suite.scenarios]
+    assert calls == [[(s, n) for s in range(2) for n in names], []]
+    assert "4/4 tasks" in err.getvalue()
+    for s in range(2):
+        for n in names:
+            a, b = (json.loads((root / "scenarios" / f"seed_{s:03d}" / f"{n}.json").read_text())
+                    for root in (serial, on_ray))
+            assert a.pop("wall_s") > 0 and b.pop("wall_s") > 0
+            assert a == b, (s, n)
+    assert ((serial / "scenarios" / "summary.json").read_text()
+            == (on_ray / "scenarios" / "summary.json").read_text())
