@@ -196,14 +196,20 @@ class SimulatedPilot:
         return GamepadState(t_s=truth.t_s, forward=f, right=r, up=u, yaw=y, trigger=human)
 
     def _trim(self, cmd: VelocityCommand, view: PilotView, dt: float) -> VelocityCommand:
-        """Add the drift trim (``position_integral_1_s2``; off at 0) near the pad."""
+        """Add the drift trim (``position_integral_1_s2``; off at 0) near the pad only.
+
+        Outside ``integral_radius_m`` the trim is held but not applied: a trim wound up
+        against a drifting flight stack (PX4 SIH) once cancelled the whole approach command
+        after the vehicle had drifted out, and the pilot hovered 2–4 m off the pad for the
+        episode's 120 s (issue 9)."""
         c = self.cfg
         if c.position_integral_1_s2 <= 0.0:
             return cmd
-        if view.distance_m < c.integral_radius_m:
-            lim, k = c.integral_limit_mps, c.position_integral_1_s2 * dt
-            self._integ = (max(-lim, min(lim, self._integ[0] + k * view.rel_fwd_m)),
-                           max(-lim, min(lim, self._integ[1] + k * view.rel_right_m)))
+        if view.distance_m >= c.integral_radius_m:
+            return cmd
+        lim, k = c.integral_limit_mps, c.position_integral_1_s2 * dt
+        self._integ = (max(-lim, min(lim, self._integ[0] + k * view.rel_fwd_m)),
+                       max(-lim, min(lim, self._integ[1] + k * view.rel_right_m)))
         return replace(cmd, forward_mps=cmd.forward_mps + self._integ[0],
                        right_mps=cmd.right_mps + self._integ[1])
 

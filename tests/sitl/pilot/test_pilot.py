@@ -234,6 +234,25 @@ def test_drift_trim_builds_up_near_the_pad_and_is_off_by_default() -> None:
     assert far._integ == (0.0, 0.0)
 
 
+def test_a_wound_up_trim_does_not_cancel_the_approach_once_off_the_pad() -> None:
+    """The PX4 SIH stall: the trim saturated against the flight stack's drift near the pad,
+    then the vehicle drifted 2.3 m out; the held trim (−0.57 m/s) cancelled the approach
+    command (0.6 m/s) and the pilot hovered there. Outside integral_radius_m the trim is
+    not applied: the pilot flies back at its approach speed, and the trim is kept."""
+    cfg = dataclasses.replace(QUIET, position_integral_1_s2=0.5, integral_limit_mps=0.6)
+    p = SimulatedPilot(cfg, SHAPE, seed=0)  # configs/px4-sih.toml's trim
+    p.reset(0, "demonstrate")
+    for i in range(400):  # 0.5 m in front of the pad, held there: the trim winds up
+        p.update(truth(i * 0.02, veh_ne=(0.5, 0.0), alt=1.0))
+    lim = cfg.integral_limit_mps
+    assert p._integ[0] == pytest.approx(-lim)
+    sticks = [p.update(truth(8.0 + i * 0.02, veh_ne=(-2.3, 0.0), alt=1.0)).forward
+              for i in range(100)]  # now 2.3 m behind it
+    full = command_to_sticks(VelocityCommand(cfg.approach_speed_mps, 0.0, 0.0, 0.0), SHAPE)
+    assert sticks[-1] == pytest.approx(full[0], abs=0.02)
+    assert p._integ[0] == pytest.approx(-lim)  # held for when it is back over the pad
+
+
 # ---- against the real Simulator ----------------------------------------------------------
 
 def land_from_ring(pad: PadConfig, n: int = 20) -> list[LandingOutcome | None]:
