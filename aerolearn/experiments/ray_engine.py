@@ -253,6 +253,28 @@ def _result(ray: ModuleType, ref: Any, seed: int) -> Any:
     return pay
 
 
+def drain(ray: ModuleType, pending: dict[Any, tuple[int, str]], cpus: int,
+          stream: TextIO) -> Iterator[Any]:
+    """Yield each task's payload as it finishes (``pending``: ref → (seed, label)), with a
+    progress line per task; whatever is still pending when this stops (Ctrl-C, a failed
+    task, the caller done) is cancelled, its worker killed."""
+    progress = TaskProgress(len(pending), cpus, stream)
+    stream.write(progress.line("  started") + "\n")
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            progress.tick()
+            for ref in ready:
+                seed, label = pending.pop(ref)
+                pay = _result(ray, ref, seed)
+                progress.finished(pay.task_s, f"  {label} on {pay.host} ({pay.task_s:.1f} s)")
+                yield pay
+    finally:
+        for ref in pending:
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+
+
 def run_seeds_on_ray(cfg: AppConfig, out: Path, todo: list[int], address: str | None,
                      stream: TextIO = sys.stderr) -> list[SeedSummary]:
     """Submit one task per seed in ``todo``; write each seed folder as its task returns."""
@@ -262,24 +284,11 @@ def run_seeds_on_ray(cfg: AppConfig, out: Path, todo: list[int], address: str | 
     with ray_session(address) as (ray, cpus):
         task = ray.remote(num_cpus=1)(seed_task)
         cfg_ref = ray.put(cfg)
-        pending = {task.remote(cfg_ref, s, pack_dir(seed_dir(out, s))): s for s in todo}
-        progress = TaskProgress(len(todo), cpus, stream)
-        stream.write(progress.line("  started") + "\n")
-        try:
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-                progress.tick()
-                for ref in ready:
-                    pending_seed = pending.pop(ref)
-                    pay: SeedPayload = _result(ray, ref, pending_seed)
-                    unpack_dir(pay.files, seed_dir(out, pay.seed))
-                    summaries.append(pay.summary)
-                    progress.finished(pay.task_s, f"  seed {pay.seed} on {pay.host} "
-                                      f"({pay.task_s:.1f} s)")
-        finally:  # Ctrl-C or a failed task: nothing left running
-            for ref in pending:
-                with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
+        pending = {task.remote(cfg_ref, s, pack_dir(seed_dir(out, s))): (s, f"seed {s}")
+                   for s in todo}
+        for pay in drain(ray, pending, cpus, stream):
+            unpack_dir(pay.files, seed_dir(out, pay.seed))
+            summaries.append(pay.summary)
     return summaries
 
 
@@ -315,28 +324,15 @@ def run_scenarios_on_ray(cfg: AppConfig, out: Path, jobs: list[tuple[int, str]],
                          ) -> Iterator[dict[str, Any]]:
     """One task per (seed, scenario) in ``jobs``; yields each document as its task returns
     (the caller stores it at once: resumable per task). Each seed folder goes to the
-    object store once and is shared by that seed's tasks."""
+    object store once and is shared by that seed's tasks. Stopping early (the caller, or
+    Ctrl-C) cancels the tasks still running."""
     if not jobs:
         return
     with ray_session(address) as (ray, cpus):
         task = ray.remote(num_cpus=1)(scenario_task)
         cfg_ref, suite_ref = ray.put(cfg), ray.put(suite)
         folders = {s: ray.put(pack_dir(seed_dir(out, s))) for s in sorted({s for s, _ in jobs})}
-        pending = {task.remote(cfg_ref, s, name, suite_ref, folders[s]): (s, name)
+        pending = {task.remote(cfg_ref, s, name, suite_ref, folders[s]): (s, f"seed {s} {name}")
                    for s, name in jobs}
-        progress = TaskProgress(len(jobs), cpus, stream)
-        stream.write(progress.line("  started") + "\n")
-        try:
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-                progress.tick()
-                for ref in ready:
-                    seed, name = pending.pop(ref)
-                    pay: ScenarioPayload = _result(ray, ref, seed)
-                    progress.finished(pay.task_s, f"  seed {seed} {name} on {pay.host} "
-                                      f"({pay.task_s:.1f} s)")
-                    yield pay.doc
-        finally:  # Ctrl-C, a failed task or the caller stopped: nothing left running
-            for ref in pending:
-                with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
+        for pay in drain(ray, pending, cpus, stream):
+            yield pay.doc

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from aerolearn.control import BASELINES
+from aerolearn.core.types import EpisodeKind
+from aerolearn.daemon.app import open_daemon
 from aerolearn.daemon.envelope import EnvelopeConfig
+from aerolearn.daemon.settings import load_settings
 from aerolearn.experiments.evaluate import (
     BatchedFleet,
     ScalarFleet,
@@ -18,6 +26,8 @@ from aerolearn.experiments.evaluate import (
     policy_inputs,
     summarise,
 )
+from aerolearn.experiments.session import Phase, run_phases
+from aerolearn.learning.checkpoint import Checkpoint, DataSummary, PolicyStore, TrainMetrics
 from aerolearn.learning.features import FeatureSpec, state_vector
 from aerolearn.learning.policy import Model, PolicyConfig
 from aerolearn.learning.training import fit
@@ -127,3 +137,45 @@ def test_the_vectorised_envelope_equals_the_daemons(model: Model) -> None:
     for cfg in (EnvelopeConfig(), EnvelopeConfig(descend_outside_fence=True, home_north_m=1.0)):
         np.testing.assert_allclose(enveloped(cmd, obs, cfg), enveloped_serial(cmd, obs, cfg),
                                    rtol=0, atol=1e-12)
+
+
+def test_evaluate_agrees_with_the_daemon_on_the_same_starts(model: Model,
+                                                            tmp_path: Path) -> None:
+    """The whole daemon (lockstep SITL: camera, altitude filter, arbiter, envelope, the
+    mean of T dropout passes) and the evaluator (truth inputs, deterministic forward pass)
+    fly the same policy from the same starts. They agree within a tolerance, not bit for
+    bit: every start lands on the pad in both, the landing errors within 5 cm per start and
+    4 cm on average. Measured (lockstep, so deterministic): daemon 4.6–5.9 cm, evaluator
+    7.8–8.0 cm, at most 3.3 cm apart; the dropout mean and the camera account for it."""
+    cfg = load_settings("configs/sitl.toml")
+    still = WindConfig(mean_speed_mps=0.0, gust_std_mps=0.0, gust_std_vertical_mps=0.0)
+    calm = replace(cfg.link.sim, wind=still, max_episode_s=30.0)
+    cfg = replace(cfg, link=replace(cfg.link, sim=calm),
+                  session=replace(cfg.session, live_status=False))
+    ck = Checkpoint(model, cfg.features, 1, time.time(), DataSummary(6000, 5400, 600, 0),
+                    TrainMetrics(epochs=15))
+    PolicyStore(tmp_path / "policies", cfg.policy, cfg.features).save(ck)
+
+    starts = tuple(ring_starts(11, 8))
+    pad = PadConfig(motion="static")
+    batched = fly(BatchedFleet(calm, list(starts), 0, pad), policy_actor(model, cfg.features),
+                  cfg.envelope)
+
+    async def go() -> Any:
+        async with open_daemon(cfg, tmp_path) as d:
+            assert d.policy.ready
+            return await d.run(lambda dd: run_phases(
+                dd, [Phase("eval", EpisodeKind.AUTONOMOUS, starts, "off", pad=pad)], seed=0))
+
+    (phase,) = asyncio.run(go())
+    daemon = [e.outcome for e in phase.episodes]
+    assert len(daemon) == 8
+    r_d = np.array([100.0 * o.r_m for o in daemon if o is not None and o.on_pad])
+    r_b = np.array([100.0 * o.r_m for o in batched if o is not None and o.on_pad])
+    assert len(r_d) == len(r_b) == 8, (daemon, batched)
+    diff = np.abs(r_d - r_b)
+    msg = (f"r daemon {np.round(r_d, 1)} cm, evaluate {np.round(r_b, 1)} cm, |diff| max "
+           f"{diff.max():.1f}, mean r {r_d.mean():.1f} vs {r_b.mean():.1f}")
+    print(msg)
+    assert diff.max() <= 5.0, msg
+    assert abs(r_d.mean() - r_b.mean()) <= 4.0, msg
