@@ -10,8 +10,9 @@ serial layout, ``done.json`` last, as each task finishes; seeds already done are
 submitted again. Tables and figures are then written exactly as on the serial path.
 
 The scenario suite: those seeds first, then one task per (seed, scenario) still to fly
-(:func:`run_scenarios_on_ray`): it receives the finished seed folder (put in the object
-store once per seed) and returns the scenario's ``seed_XXX/NAME.json`` document, which
+(:func:`aerolearn.experiments.scenario_run.run_scenarios_on_ray`, which uses this
+module's session, packing and :func:`drain`): it receives the finished seed folder (put in
+the object store once per seed) and returns the scenario's ``seed_XXX/NAME.json`` document, which
 the driver stores as it arrives, so the suite resumes per task.
 
 Threads: every worker gets OMP/MKL/OpenBLAS = 1 (the job's runtime_env) and one torch
@@ -290,49 +291,3 @@ def run_seeds_on_ray(cfg: AppConfig, out: Path, todo: list[int], address: str | 
             unpack_dir(pay.files, seed_dir(out, pay.seed))
             summaries.append(pay.summary)
     return summaries
-
-
-# ---- the scenario suite: one task per (seed, scenario) ---------------------------------
-
-@dataclass(frozen=True)
-class ScenarioPayload:
-    """A (seed, scenario) task's result: its ``seed_XXX/NAME.json`` document."""
-
-    doc: dict[str, Any]
-    host: str
-    task_s: float
-
-
-def scenario_task(cfg: AppConfig, seed: int, name: str, suite: Any,
-                  files: dict[str, bytes]) -> ScenarioPayload:
-    """Fly one scenario of a finished paper seed (its folder as ``files``) on a worker."""
-    from aerolearn.experiments.scenario_run import scenario_doc, seed_policies
-
-    t0 = time.perf_counter()
-    os.environ.update(THREAD_ENV)
-    sc = next(sc for sc in suite.scenarios if sc.name == name)
-    with tempfile.TemporaryDirectory(prefix=f"aerolearn-seed{seed:03d}-{name}-") as tmp:
-        root = seed_dir(Path(tmp), seed)
-        unpack_dir(files, root)
-        pol = seed_policies(root, cfg, suite.settings.mc_samples)
-        doc = scenario_doc(sc, seed, pol, suite, cfg)
-    return ScenarioPayload(doc, socket.gethostname(), time.perf_counter() - t0)
-
-
-def run_scenarios_on_ray(cfg: AppConfig, out: Path, jobs: list[tuple[int, str]], suite: Any,
-                         address: str | None, stream: TextIO = sys.stderr,
-                         ) -> Iterator[dict[str, Any]]:
-    """One task per (seed, scenario) in ``jobs``; yields each document as its task returns
-    (the caller stores it at once: resumable per task). Each seed folder goes to the
-    object store once and is shared by that seed's tasks. Stopping early (the caller, or
-    Ctrl-C) cancels the tasks still running."""
-    if not jobs:
-        return
-    with ray_session(address) as (ray, cpus):
-        task = ray.remote(num_cpus=1)(scenario_task)
-        cfg_ref, suite_ref = ray.put(cfg), ray.put(suite)
-        folders = {s: ray.put(pack_dir(seed_dir(out, s))) for s in sorted({s for s, _ in jobs})}
-        pending = {task.remote(cfg_ref, s, name, suite_ref, folders[s]): (s, f"seed {s} {name}")
-                   for s, name in jobs}
-        for pay in drain(ray, pending, cpus, stream):
-            yield pay.doc

@@ -22,6 +22,10 @@ Layout under ``DIR/scenarios/``: ``seed_XXX/NAME.json`` (one (seed, scenario): i
 written whole when all its controllers have flown; resume skips it unless the scenario,
 the policies or the settings changed — its fingerprint), ``NAME.md|json`` (the table),
 ``summary.md|json`` and ``scenarios.png`` (see :mod:`aerolearn.experiments.scenario_report`).
+
+With ``--ray``: the paper seeds as Ray tasks (:mod:`aerolearn.experiments.ray_engine`), then
+one task per (seed, scenario) (:func:`run_scenarios_on_ray`, here so that the Ray engine
+does not import the suite).
 """
 
 from __future__ import annotations
@@ -29,11 +33,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import socket
+import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -260,7 +267,7 @@ def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite, *,
                   ) -> list[dict[str, Any]]:
     """Paper seeds (reused or run), then every (seed, scenario) missing, then the report.
     With ``use_ray``: the paper seeds as one Ray task each, then one task per (seed,
-    scenario) (:func:`aerolearn.experiments.ray_engine.run_scenarios_on_ray`)."""
+    scenario) (:func:`run_scenarios_on_ray`)."""
     from aerolearn.experiments.experiment import run_experiment, run_serial
     from aerolearn.experiments.scenario_report import write_report
 
@@ -271,7 +278,7 @@ def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite, *,
         for s in range(seeds):
             run_seed_scenarios(out, s, suite, cfg)
         return write_report(out, suite)
-    from aerolearn.experiments.ray_engine import RayEngine, run_scenarios_on_ray
+    from aerolearn.experiments.ray_engine import RayEngine
 
     run_experiment(cfg, out, seeds, engine=RayEngine.checked(ray_address))
     jobs = []
@@ -281,6 +288,56 @@ def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite, *,
     for doc in run_scenarios_on_ray(cfg, out, jobs, suite, ray_address):
         store_doc(out, doc)
     return write_report(out, suite)
+
+
+# ---- the scenario suite: one task per (seed, scenario) ---------------------------------
+
+@dataclass(frozen=True)
+class ScenarioPayload:
+    """A (seed, scenario) task's result: its ``seed_XXX/NAME.json`` document."""
+
+    doc: dict[str, Any]
+    host: str
+    task_s: float
+
+
+def scenario_task(cfg: AppConfig, seed: int, name: str, suite: Suite,
+                  files: dict[str, bytes]) -> ScenarioPayload:
+    """Fly one scenario of a finished paper seed (its folder as ``files``) on a worker."""
+    from aerolearn.experiments.experiment import seed_dir
+    from aerolearn.experiments.ray_engine import THREAD_ENV, unpack_dir
+
+    t0 = time.perf_counter()
+    os.environ.update(THREAD_ENV)
+    sc = next(sc for sc in suite.scenarios if sc.name == name)
+    with tempfile.TemporaryDirectory(prefix=f"aerolearn-seed{seed:03d}-{name}-") as tmp:
+        root = seed_dir(Path(tmp), seed)
+        unpack_dir(files, root)
+        pol = seed_policies(root, cfg, suite.settings.mc_samples)
+        doc = scenario_doc(sc, seed, pol, suite, cfg)
+    return ScenarioPayload(doc, socket.gethostname(), time.perf_counter() - t0)
+
+
+def run_scenarios_on_ray(cfg: AppConfig, out: Path, jobs: list[tuple[int, str]], suite: Suite,
+                         address: str | None, stream: TextIO = sys.stderr,
+                         ) -> Iterator[dict[str, Any]]:
+    """One task per (seed, scenario) in ``jobs``; yields each document as its task returns
+    (the caller stores it at once: resumable per task). Each seed folder goes to the
+    object store once and is shared by that seed's tasks. Stopping early (the caller, or
+    Ctrl-C) cancels the tasks still running."""
+    from aerolearn.experiments.experiment import seed_dir
+    from aerolearn.experiments.ray_engine import drain, pack_dir, ray_session
+
+    if not jobs:
+        return
+    with ray_session(address) as (ray, cpus):
+        task = ray.remote(num_cpus=1)(scenario_task)
+        cfg_ref, suite_ref = ray.put(cfg), ray.put(suite)
+        folders = {s: ray.put(pack_dir(seed_dir(out, s))) for s in sorted({s for s, _ in jobs})}
+        pending = {task.remote(cfg_ref, s, name, suite_ref, folders[s]): (s, f"seed {s} {name}")
+                   for s, name in jobs}
+        for pay in drain(ray, pending, cpus, stream):
+            yield pay.doc
 
 
 def cmd_scenarios(config: str, out: str, seeds: int, suite_name: str, *,

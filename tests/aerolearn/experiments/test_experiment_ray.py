@@ -274,9 +274,9 @@ def test_the_scenario_suite_on_ray_gives_the_serial_documents(
         shutil.copytree(runs[0], dst)
     run_scenarios(cfg, serial, 2, suite)
     err = io.StringIO()
-    from aerolearn.experiments import ray_engine
+    from aerolearn.experiments import scenario_run
 
-    real = ray_engine.run_scenarios_on_ray
+    real = scenario_run.run_scenarios_on_ray
     calls: list[list[tuple[int, str]]] = []
 
     def spy(cfg_: AppConfig, out: Path, jobs: list[tuple[int, str]], suite_: object,
@@ -284,7 +284,7 @@ def test_the_scenario_suite_on_ray_gives_the_serial_documents(
         calls.append(list(jobs))
         return real(cfg_, out, jobs, suite_, address, stream=err)
 
-    monkeypatch.setattr(ray_engine, "run_scenarios_on_ray", spy)
+    monkeypatch.setattr(scenario_run, "run_scenarios_on_ray", spy)
     run_scenarios(cfg, on_ray, 2, suite, use_ray=True)
     run_scenarios(cfg, on_ray, 2, suite, use_ray=True)  # all stored: no task
     names = [sc.name for sc in suite.scenarios]
