@@ -235,9 +235,23 @@ async def wait_until(cond: Callable[[], bool], timeout_s: float, what: str) -> N
         pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def wait() -> Callable[..., Any]:
+    """:func:`wait_until` (a plain function: session scope, so module fixtures can use it)."""
     return wait_until
+
+
+def js_exponential(u: float | None) -> str:
+    """What JavaScript's ``u.toExponential(2)`` prints (the ground-station page's fmtU)."""
+    if u is None:
+        return "n/a"
+    mantissa, exp = f"{u:.2e}".split("e")
+    return f"{mantissa}e{'+' if int(exp) >= 0 else '-'}{abs(int(exp))}"
+
+
+@pytest.fixture(scope="session")
+def js_exp() -> Callable[[float | None], str]:
+    return js_exponential
 
 
 _FIGURES: list[tuple[str, float]] = []

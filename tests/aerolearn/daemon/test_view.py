@@ -92,15 +92,6 @@ def _cfg() -> AppConfig:
     )
 
 
-async def _until(cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    try:
-        async with asyncio.timeout(timeout_s):
-            while not cond():
-                await asyncio.sleep(0.02)
-    except TimeoutError:
-        raise AssertionError(f"not within {timeout_s} s: {what}") from None
-
-
 def _get(url: str) -> tuple[int, str, bytes]:
     try:
         with urllib.request.urlopen(url, timeout=5.0) as r:
@@ -109,7 +100,7 @@ def _get(url: str) -> tuple[int, str, bytes]:
         return exc.code, exc.headers.get("Content-Type", ""), exc.read()
 
 
-async def _watch(root: Path) -> Watched:
+async def _watch(root: Path, wait: Callable[..., Any]) -> Watched:
     cfg = _cfg()
     w = Watched()
     async with open_daemon(cfg, root) as d:
@@ -131,15 +122,15 @@ async def _watch(root: Path) -> Watched:
         task = asyncio.create_task(client())
 
         async def session(dd: Any) -> int:
-            await _until(lambda: len(view.clients) == (2 if node else 1), "clients connected")
+            await wait(lambda: len(view.clients) == (2 if node else 1), 20.0, "clients connected")
             for path in ("", "state", "nope"):
                 w.http[path] = await asyncio.to_thread(_get, base + path)
             results = await run_phases(dd, static_protocol(cfg), seed=0)
             flown = sum(len(r.episodes) for r in results)
-            await _until(lambda: not view.slot.pending, "last tick sent")
-            await _until(lambda: len(dd.recorder.episode_records()) == flown, "episodes stored")
-            await _until(lambda: sum(m["type"] == "outcome" for m in w.msgs) == flown,
-                         "outcomes sent")
+            await wait(lambda: not view.slot.pending, 20.0, "last tick sent")
+            await wait(lambda: len(dd.recorder.episode_records()) == flown, 20.0, "episodes stored")
+            await wait(lambda: sum(m["type"] == "outcome" for m in w.msgs) == flown, 20.0,
+                       "outcomes sent")
             async with connect(base.replace("http", "ws") + "ws", max_size=None) as late:
                 w.late_hello = json.loads(await late.recv())
             return flown
@@ -161,8 +152,8 @@ async def _watch(root: Path) -> Watched:
 
 
 @pytest.fixture(scope="module")
-def watched(tmp_path_factory: pytest.TempPathFactory) -> Watched:
-    return asyncio.run(_watch(tmp_path_factory.mktemp("view")))
+def watched(tmp_path_factory: pytest.TempPathFactory, wait: Callable[..., Any]) -> Watched:
+    return asyncio.run(_watch(tmp_path_factory.mktemp("view"), wait))
 
 
 def _same_u(sent: float | None, recorded: float) -> bool:
@@ -170,14 +161,6 @@ def _same_u(sent: float | None, recorded: float) -> bool:
     if sent is None:
         return bool(np.isnan(recorded))
     return bool(np.float32(sent) == np.float32(recorded))
-
-
-def _js_exponential(u: float | None) -> str:
-    """What JavaScript's ``u.toExponential(2)`` prints (the page's fmtU)."""
-    if u is None:
-        return "n/a"
-    mantissa, exp = f"{u:.2e}".split("e")
-    return f"{mantissa}e{'+' if int(exp) >= 0 else '-'}{abs(int(exp))}"
 
 
 def test_live_ticks_match_the_recorded_samples(watched: Watched) -> None:
@@ -238,7 +221,8 @@ def test_page_and_state_are_served_and_the_page_reads_the_sent_fields(
 
 
 @pytest.mark.skipif(NODE is None, reason="needs Node.js with WebSocket to run the page's scripts")
-def test_page_shows_the_recorded_uncertainty_and_authority(watched: Watched) -> None:
+def test_page_shows_the_recorded_uncertainty_and_authority(
+        watched: Watched, js_exp: Callable[[float | None], str]) -> None:
     """The page's own JavaScript (fetched from the daemon, connected by its own code; a
     stand-in DOM since no browser runs here): after each message its header shows the
     uncertainty, authority, LEDs and buzzer the daemon recorded for that tick."""
@@ -250,7 +234,7 @@ def test_page_shows_the_recorded_uncertainty_and_authority(watched: Watched) -> 
         r, shown = ln["readout"], ln["shown"]
         _, rec_u, rec_src, leds, buzzer = watched.record[(r["episode"], r["frame"])]
         assert _same_u(r["u"], rec_u)
-        assert shown["uncertainty"] == r["uText"] == _js_exponential(r["u"])
+        assert shown["uncertainty"] == r["uText"] == js_exp(r["u"])
         assert shown["authority"] == r["source"] == SOURCE_NAMES[Source(rec_src)]
         assert (shown["leds"], shown["buzzer"]) == (leds, buzzer)
         assert shown["episode"] == str(r["episode"])
@@ -270,7 +254,7 @@ def test_a_page_opened_late_gets_the_history_and_every_outcome(watched: Watched)
 
 
 async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
-    tmp_path: Path,
+    tmp_path: Path, wait: Callable[..., Any],
 ) -> None:
     """A page that stops reading (a laptop gone to sleep) is dropped once more than
     ``max_buffer_kib`` waits for it; the page that reads gets every message. A frame the
@@ -294,17 +278,17 @@ async def test_a_client_that_does_not_read_is_dropped_and_a_reader_is_kept(
                     got.append(len(await reader.recv()))
 
             task = asyncio.create_task(read())
-            await _until(lambda: len(d.view.clients) == 2, "clients connected")
+            await wait(lambda: len(d.view.clients) == 2, 20.0, "clients connected")
             sent = 0
             while d.view.dropped == 0 and sent < 400:  # 50 MB: far beyond socket buffers
                 d.view.broadcast(payload)
                 sent += 1
-                await _until(lambda n=sent: len(got) == n, "the reader keeps up")  # type: ignore[misc]
+                await wait(lambda n=sent: len(got) == n, 20.0, "the reader keeps up")  # type: ignore[misc]
             task.cancel()
             # a frame the view cannot encode: counted and logged, the daemon goes on
             d.view.offer(ViewFrame(replace(_SAMPLE, source=99), _SNAP, "", CueState(),
                                    d.thresholds, _SPEC, 0.0))
-            await _until(lambda: d.view.failures == 1, "the failure counted")
+            await wait(lambda: d.view.failures == 1, 20.0, "the failure counted")
             return sent
 
     async with open_daemon(cfg, tmp_path) as d:

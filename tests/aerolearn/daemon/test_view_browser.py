@@ -71,16 +71,7 @@ def _cfg() -> AppConfig:
     )
 
 
-async def _until(cond: Callable[[], bool], what: str, timeout_s: float) -> None:
-    try:
-        async with asyncio.timeout(timeout_s):
-            while not cond():
-                await asyncio.sleep(0.02)
-    except TimeoutError:
-        raise AssertionError(f"not within {timeout_s} s: {what}") from None
-
-
-async def _browse(root: Path) -> Browsed:
+async def _browse(root: Path, wait: Callable[..., Any]) -> Browsed:
     cfg = _cfg()
     b = Browsed(shot=root / "view.png")
     async with open_daemon(cfg, root) as d:
@@ -93,13 +84,13 @@ async def _browse(root: Path) -> Browsed:
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
         try:
             async def session(dd: Any) -> int:
-                await _until(lambda: len(view.clients) == 1 or proc.returncode is not None,
-                             "the browser's page connected", 60.0)
+                await wait(lambda: len(view.clients) == 1 or proc.returncode is not None,
+                           60.0, "the browser's page connected")
                 results = await run_phases(dd, static_protocol(cfg), seed=0)
                 flown = sum(len(r.episodes) for r in results)
-                await _until(lambda: not view.slot.pending, "last tick sent", 20.0)
-                await _until(lambda: len(dd.recorder.episode_records()) == flown,
-                             "episodes stored", 20.0)  # the view sends them before closing
+                await wait(lambda: not view.slot.pending, 20.0, "last tick sent")
+                await wait(lambda: len(dd.recorder.episode_records()) == flown, 20.0,
+                           "episodes stored")  # the view sends them before closing
                 return flown
 
             assert await d.run(session) == 3
@@ -122,16 +113,8 @@ async def _browse(root: Path) -> Browsed:
 
 
 @pytest.fixture(scope="module")
-def browsed(tmp_path_factory: pytest.TempPathFactory) -> Browsed:
-    return asyncio.run(_browse(tmp_path_factory.mktemp("browser")))
-
-
-def _js_exponential(u: float | None) -> str:
-    """What JavaScript's ``u.toExponential(2)`` prints (the page's fmtU)."""
-    if u is None:
-        return "n/a"
-    mantissa, exp = f"{u:.2e}".split("e")
-    return f"{mantissa}e{'+' if int(exp) >= 0 else '-'}{abs(int(exp))}"
+def browsed(tmp_path_factory: pytest.TempPathFactory, wait: Callable[..., Any]) -> Browsed:
+    return asyncio.run(_browse(tmp_path_factory.mktemp("browser"), wait))
 
 
 def test_chromium_ran_the_page_without_an_error(browsed: Browsed) -> None:
@@ -141,7 +124,8 @@ def test_chromium_ran_the_page_without_an_error(browsed: Browsed) -> None:
     assert {"open": True} in browsed.lines and browsed.lines[-1].get("closed") is True
 
 
-def test_the_header_shows_the_recorded_uncertainty_authority_and_cues(browsed: Browsed) -> None:
+def test_the_header_shows_the_recorded_uncertainty_authority_and_cues(
+        browsed: Browsed, js_exp: Callable[[float | None], str]) -> None:
     samples = browsed.samples
     assert len(samples) >= 10
     assert {s["shown"]["authority"] for s in samples} >= {"human", "policy"}
@@ -153,7 +137,7 @@ def test_the_header_shows_the_recorded_uncertainty_authority_and_cues(browsed: B
             assert np.isnan(rec_u)
         else:
             assert np.float32(r["u"]) == np.float32(rec_u)
-        assert shown["uncertainty"] == _js_exponential(r["u"])
+        assert shown["uncertainty"] == js_exp(r["u"])
         assert shown["authority"] == SOURCE_NAMES[Source(rec_src)]
         assert (shown["leds"], shown["buzzer"]) == (leds, buzzer)
         assert shown["n_leds"] == r["n_leds"] and shown["episode"] == str(r["episode"])
