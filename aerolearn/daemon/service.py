@@ -204,11 +204,10 @@ class Daemon(EpisodeFlow):
         stop = asyncio.ensure_future(self._stop.wait())
         try:
             done, _ = await asyncio.wait({sess, stop}, return_when=asyncio.FIRST_COMPLETED)
-            if sess in done:
-                return sess.result()
-            log.warning("stop requested: ending the session")
-            self.stopped = True
-            return None
+            if self._stop.is_set():  # also when the session saw the stop and returned first
+                log.warning("stop requested: ending the session")
+                self.stopped = True
+            return sess.result() if sess in done else None
         finally:
             for f in (sess, stop):
                 if not f.done():
