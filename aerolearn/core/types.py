@@ -209,6 +209,10 @@ class Sample:
     gamepad_trigger: bool = False
     gamepad_age_s: float = math.nan  # age of the gamepad reading (inf: no reading)
     authority: int = -1  # Authority value; -1 not recorded
+    # The pad's estimated world velocity in the heading frame (forward, right): the
+    # pad-velocity filter's estimate at this tick, what a ``command_frame = "pad"`` policy
+    # adds to its output (format 3; NaN before a fix, or not recorded).
+    pad_vel_heading_est_mps: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def is_human(self) -> bool:

@@ -31,7 +31,13 @@ from aerolearn.daemon.envelope import EnvelopeCounters, EnvelopeReport
 from aerolearn.daemon.telemetry import Snapshot
 from aerolearn.data.recorder import EpisodeMeta
 from aerolearn.data.why import reasons_text
-from aerolearn.learning.features import FeatureSpec, state_vector
+from aerolearn.learning.features import (
+    NAN2,
+    FeatureSpec,
+    frame_offset,
+    pad_velocity_heading,
+    state_vector,
+)
 from aerolearn.learning.uncertainty import Estimate
 from aerolearn.links.mavlink_target import within_range
 
@@ -77,6 +83,7 @@ class TickWhy:
     gamepad_trigger: bool = False
     gamepad_age_s: float = math.nan
     authority: int = -1
+    pad_vel_heading_est_mps: tuple[float, float] = NAN2
 
 
 def tick_hold_reason(decision: Decision, report: EnvelopeReport) -> HoldReason:
@@ -99,7 +106,26 @@ def tick_why(now_s: float, snap: Snapshot, pad: GamepadState | None, decision: D
         gamepad_trigger=pad is not None and pad.connected and pad.trigger,
         gamepad_age_s=pad_age if math.isfinite(pad_age) else math.inf,
         authority=int(decision.authority),
+        pad_vel_heading_est_mps=pad_velocity_of(snap),
     )
+
+
+def pad_velocity_of(snap: Snapshot) -> tuple[float, float]:
+    """The pad-velocity filter's estimate in the vehicle's heading frame (NaN without one)."""
+    if snap.vehicle is None:
+        return NAN2
+    return pad_velocity_heading(snap.pad_vel_ned_est_mps, snap.vehicle.yaw_rad)
+
+
+def in_command_frame(est: Estimate, spec: FeatureSpec, snap: Snapshot) -> Estimate:
+    """The estimate as a command: a pad-frame policy's mean plus the pad's estimated
+    velocity (``[features] command_frame = "pad"``; NaN without an estimate, which the
+    envelope turns into a hold). The spread and uncertainty do not change."""
+    if not spec.pad_frame:
+        return est
+    off = frame_offset(spec, pad_velocity_of(snap))
+    mean = tuple(m + o for m, o in zip(est.mean, off, strict=True))
+    return replace(est, mean=(mean[0], mean[1], mean[2], mean[3]))
 
 
 @dataclass
@@ -208,7 +234,7 @@ def make_sample(
         deadline_missed=w.deadline_missed, telemetry_age_s=w.telemetry_age_s,
         pad_obs_age_s=w.pad_obs_age_s, gamepad_connected=w.gamepad_connected,
         gamepad_trigger=w.gamepad_trigger, gamepad_age_s=w.gamepad_age_s,
-        authority=w.authority,
+        authority=w.authority, pad_vel_heading_est_mps=w.pad_vel_heading_est_mps,
     )
 
 

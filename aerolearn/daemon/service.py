@@ -78,6 +78,7 @@ from aerolearn.daemon.episode import (
     TickWhy,
     control_input,
     estimate_outcome,
+    in_command_frame,
     make_sample,
     state_of,
     tick_why,
@@ -382,6 +383,8 @@ class Daemon(EpisodeFlow):
         misses = self.counters.inference_misses
         if x is not None and wanted and self.policy.ready:
             est = await self._estimate(x)
+            if est is not None:
+                est = in_command_frame(est, self.cfg.features, snap)
         missed = self.counters.inference_misses != misses
         if ep is not self._episode or self._episode_done.is_set():
             return  # the episode ended while inference ran: this tick belongs to nobody

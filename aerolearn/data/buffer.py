@@ -28,6 +28,7 @@ from aerolearn.core.types import EpisodeKind, HoldReason, Sample, Source
 CHUNK_ROWS = 4096
 ACTION_DIM = 4
 TRUTH_DIM = 3
+PAD_VEL_DIM = 2
 
 # field name -> (dtype, width); width 0 = scalar column, -1 = state width.
 _SPECS: dict[str, tuple[type, int]] = {
@@ -56,6 +57,7 @@ _SPECS: dict[str, tuple[type, int]] = {
     "gamepad_trigger": (np.bool_, 0),
     "gamepad_age_s": (np.float32, 0),
     "authority": (np.int8, 0),
+    "pad_vel_heading_est_mps": (np.float32, PAD_VEL_DIM),
 }
 WHY_FIELDS = ("hold_reason", "envelope_clamp_mask", "deadline_missed", "telemetry_age_s",
               "pad_obs_age_s", "gamepad_connected", "gamepad_trigger", "gamepad_age_s",
@@ -96,6 +98,7 @@ class SampleColumns:
     gamepad_trigger: np.ndarray
     gamepad_age_s: np.ndarray
     authority: np.ndarray
+    pad_vel_heading_est_mps: np.ndarray
 
     @staticmethod
     def empty(n: int, state_dim: int) -> SampleColumns:
@@ -165,6 +168,7 @@ class SampleColumns:
             self.gamepad_trigger[i] = s.gamepad_trigger
             self.gamepad_age_s[i] = s.gamepad_age_s
             self.authority[i] = s.authority
+            self.pad_vel_heading_est_mps[i] = s.pad_vel_heading_est_mps
 
     def copy_rows_into(self, dst: SampleColumns, src_rows: slice, dst_start: int) -> None:
         """Copy ``self[src_rows]`` into ``dst`` starting at row ``dst_start``."""
@@ -204,6 +208,7 @@ class SampleColumns:
                     gamepad_trigger=c["gamepad_trigger"][i],
                     gamepad_age_s=c["gamepad_age_s"][i],
                     authority=c["authority"][i],
+                    pad_vel_heading_est_mps=tuple(c["pad_vel_heading_est_mps"][i]),
                 )
             )
         return out
@@ -391,13 +396,16 @@ class ReplayBuffer:
         return self._rows(0, self._n)
 
     def training_arrays(
-        self, kinds: Iterable[EpisodeKind] | None = None
+        self, kinds: Iterable[EpisodeKind] | None = None, *, pad_frame: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(X, Y)``: state → human action for every HUMAN sample, as new float32 arrays.
 
         ``kinds`` keeps only samples from those episode kinds (DEMONSTRATION for the
         demonstrations, AUTONOMOUS for the interventions). Rows with a non-finite state or
-        human action are left out: they cannot be regressed on.
+        human action are left out: they cannot be regressed on. ``pad_frame``: Y is the
+        human action relative to the pad's motion (forward and right minus the recorded
+        ``pad_vel_heading_est_mps``; ``[features] command_frame = "pad"``), and rows
+        without that estimate are left out too.
         """
         wanted = None if kinds is None else np.array(sorted({int(k) for k in kinds}), np.int8)
         xs, ys = [], []
@@ -409,6 +417,9 @@ class ReplayBuffer:
             if kept is not None:
                 mask &= kept
             x, y = chunk.state[:n][mask], chunk.human_action[:n][mask]
+            if pad_frame:
+                y = y.copy()
+                y[:, :PAD_VEL_DIM] -= chunk.pad_vel_heading_est_mps[:n][mask]
             ok = np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
             xs.append(x[ok])
             ys.append(y[ok])

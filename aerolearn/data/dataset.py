@@ -45,12 +45,13 @@ import pyarrow.parquet as pq
 import aerolearn
 from aerolearn.core.errors import JournalError
 from aerolearn.core.types import EpisodeKind, LandingOutcome, Source, StartPose
-from aerolearn.data.buffer import ACTION_DIM, TRUTH_DIM, SampleColumns
+from aerolearn.data.buffer import ACTION_DIM, PAD_VEL_DIM, TRUTH_DIM, SampleColumns
 from aerolearn.data.diskio import DiskIO, write_all
 from aerolearn.data.faults import fault_point
 from aerolearn.data.why import WHY_COLUMNS, WhySummary, fill_unrecorded, why_features
 
-FORMAT_VERSION = 2  # 2: the per-tick why columns (aerolearn.data.why); 1 reads with defaults
+FORMAT_VERSION = 3  # 2: the per-tick why columns (aerolearn.data.why); 3: the pad velocity
+# estimate; older files read with "not recorded" defaults
 META_KEY = b"aerolearn.episode"
 ACTION_NAMES = ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")
 _VEL_UNITS = ("m/s", "m/s", "m/s", "rad/s")
@@ -79,6 +80,8 @@ _COLUMNS: tuple[tuple[str, str | None, pa.DataType, int], ...] = (
 )
 _V1_COLUMNS = tuple(c[0] for c in _COLUMNS)  # every file has these
 _COLUMNS += tuple((name, f, typ, 0) for name, f, typ in WHY_COLUMNS)
+PAD_VEL_COLUMN = "pad.vel_heading_est_mps"  # format 3
+_COLUMNS += ((PAD_VEL_COLUMN, "pad_vel_heading_est_mps", pa.float32(), PAD_VEL_DIM),)
 COLUMN_NAMES = tuple(c[0] for c in _COLUMNS)
 
 
@@ -226,7 +229,8 @@ def columns_from_table(table: pa.Table, where: str) -> SampleColumns:
     """Back from an Arrow table to columns; JournalError names a missing/bad column.
 
     A file without the why columns (format 1) reads with "not recorded" values
-    (:func:`aerolearn.data.why.fill_unrecorded`); one with only some of them is refused."""
+    (:func:`aerolearn.data.why.fill_unrecorded`); one with only some of them is refused.
+    A file without the pad velocity (before format 3) reads it as NaN."""
     missing = [c for c in _V1_COLUMNS if c not in table.column_names]
     why_missing = [c for c, _f, _t in WHY_COLUMNS if c not in table.column_names]
     if missing or 0 < len(why_missing) < len(WHY_COLUMNS):
@@ -235,6 +239,9 @@ def columns_from_table(table: pa.Table, where: str) -> SampleColumns:
     out = SampleColumns.empty(table.num_rows, state_dim)
     for name, field, _typ, width in _COLUMNS:
         if field is None or name in why_missing:
+            continue
+        if name == PAD_VEL_COLUMN and name not in table.column_names:
+            out.pad_vel_heading_est_mps[...] = np.nan
             continue
         col = table.column(name).combine_chunks()
         dst = getattr(out, field)
@@ -396,6 +403,10 @@ def info_json(records: Iterable[EpisodeRecord], state_names: tuple[str, ...],
         "index": {"dtype": "int64", **scalar}, "next.done": {"dtype": "bool", **scalar},
         "truth.vehicle_pos_ned_m": ned, "truth.pad_pos_ned_m": ned,
         **why_features(),
+        PAD_VEL_COLUMN: {"dtype": "float32", "shape": [PAD_VEL_DIM],
+                         "names": ["forward_mps", "right_mps"], "units": ["m/s", "m/s"],
+                         "description": "the pad's estimated world velocity in the heading "
+                         "frame (camera-track filter); NaN before a fix or not recorded"},
     }
     return {
         "format": "aerolearn-episodes", "format_version": FORMAT_VERSION,

@@ -11,11 +11,13 @@ file per episode, ``journal/episode_{index:06d}.journal`` (:func:`journal_path`)
             3f truth vehicle 3f truth pad {state_dim}f state,
             (version 2:) u8 hold_reason u8 clamp_mask u8 deadline_missed u8 gamepad_connected
             u8 gamepad_trigger i8 authority f32 telemetry_age f32 pad_obs_age f32 gamepad_age,
+            (version 3:) 2f pad velocity in the heading frame,
             u32 CRC32 of the record
     end     "ALE1" u32 len, payload (opaque JSON: outcome), u32 CRC32   (episode finished)
 
-All little-endian, fixed size per sample (version 2: 142 + 4·state_dim bytes; version 1,
-still read after an upgrade, 124 + 4·state_dim, its why fields "not recorded"). A reader
+All little-endian, fixed size per sample (version 3: 150 + 4·state_dim bytes; versions 1
+and 2, still read after an upgrade, 124 and 142 + 4·state_dim, what they lack "not
+recorded"). A reader
 stops at the first record that is short, has a bad magic or a bad CRC: a torn tail costs
 only itself.
 """
@@ -33,8 +35,10 @@ import numpy as np
 from aerolearn.core.errors import JournalError
 from aerolearn.core.types import EpisodeKind, HoldReason, Sample, Source
 
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+NAN2 = (float("nan"), float("nan"))
+
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 FILE_MAGIC = b"ALJRNL\r\n"
 SAMPLE_MAGIC = b"ALS1"
 END_MAGIC = b"ALE1"
@@ -50,7 +54,7 @@ class RecordCodec:
     def __init__(self, state_dim: int, version: int = FORMAT_VERSION) -> None:
         self.state_dim = state_dim
         self.version = version
-        why = "BB???bfff" if version >= 2 else ""
+        why = ("BB???bfff" if version >= 2 else "") + ("2f" if version >= 3 else "")
         self._body = struct.Struct(f"<4sdIIBBB?if4f4f4f4f3f3f{state_dim}f{why}")
         self.record_size = self._body.size + _U32.size
 
@@ -70,6 +74,8 @@ class RecordCodec:
                                   s.authority) if v2 else ()
         ages: tuple[float, ...] = (s.telemetry_age_s, s.pad_obs_age_s,
                                    s.gamepad_age_s) if v2 else ()
+        if self.version >= 3:
+            ages = (*ages, *s.pad_vel_heading_est_mps)
         try:
             body = self._body.pack(*head, *floats, *flags, *ages)
         except OverflowError:
@@ -106,7 +112,8 @@ class RecordCodec:
         return dataclasses.replace(
             base, hold_reason=HoldReason(w[0]), envelope_clamp_mask=w[1], deadline_missed=w[2],
             gamepad_connected=w[3], gamepad_trigger=w[4], authority=w[5], telemetry_age_s=w[6],
-            pad_obs_age_s=w[7], gamepad_age_s=w[8])
+            pad_obs_age_s=w[7], gamepad_age_s=w[8],
+            pad_vel_heading_est_mps=(w[9], w[10]) if self.version >= 3 else NAN2)
 
 
 _REASONS = frozenset(int(r) for r in HoldReason)

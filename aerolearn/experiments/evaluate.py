@@ -30,7 +30,12 @@ from aerolearn.control import BASELINES, ControlInput, LandingController
 from aerolearn.core.types import LandingOutcome, StartPose, VehicleState, VelocityCommand
 from aerolearn.daemon.envelope import EnvelopeConfig, apply_envelope
 from aerolearn.learning.checkpoint import Checkpoint
-from aerolearn.learning.features import FeatureSpec, state_matrix
+from aerolearn.learning.features import (
+    FeatureSpec,
+    frame_offsets,
+    pad_velocity_heading_matrix,
+    state_matrix,
+)
 from aerolearn.learning.policy import Model
 from sitl.batched import BatchedSim
 from sitl.physics.plant import ARRAY
@@ -155,13 +160,23 @@ def policy_inputs(obs: Observations, spec: FeatureSpec) -> Arr:
                         obs.vel_ned_mps, obs.pad_vel_ned_mps)
 
 
+def command_offsets(obs: Observations, spec: FeatureSpec) -> Arr:
+    """(N, 4) to add to the network's outputs (``[features] command_frame``): the pad's
+    true velocity in each heading frame for a pad-frame policy, zeros otherwise."""
+    if not spec.pad_frame or obs.pad_vel_ned_mps is None:
+        return np.zeros((len(obs.yaw_rad), 4))
+    return frame_offsets(spec, pad_velocity_heading_matrix(obs.pad_vel_ned_mps, obs.yaw_rad))
+
+
 def policy_actor(model: Model, spec: FeatureSpec,
                  mean_fn: Callable[[Arr], Arr] | None = None) -> Actor:
-    """All vehicles through one forward pass (``mean_fn``: e.g. an MC-dropout mean)."""
+    """All vehicles through one forward pass (``mean_fn``: e.g. an MC-dropout mean); a
+    pad-frame policy's output plus the pad's (true) velocity (:func:`command_offsets`)."""
     forward = mean_fn or model.predict
 
     def act(obs: Observations, dt_s: float) -> Arr:
-        return np.asarray(forward(policy_inputs(obs, spec)), dtype=np.float64)
+        out = np.asarray(forward(policy_inputs(obs, spec)), dtype=np.float64)
+        return out + command_offsets(obs, spec) if spec.pad_frame else out
 
     return act
 

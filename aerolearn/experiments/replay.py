@@ -37,6 +37,7 @@ from aerolearn.data.buffer import SampleColumns
 from aerolearn.data.dataset import ACTION_NAMES
 from aerolearn.learning.checkpoint import Checkpoint
 from aerolearn.learning.ensemble import EnsembleEstimator
+from aerolearn.learning.features import frame_offsets
 from aerolearn.learning.uncertainty import MCDropoutEstimator
 
 Arr = NDArray[np.float64]
@@ -75,7 +76,8 @@ def replay_columns(cols: SampleColumns, ckpt: Checkpoint, *, mc_samples: int = 0
                    kind: EpisodeKind = EpisodeKind.AUTONOMOUS) -> Replay:
     """Every tick's recorded state through ``ckpt``'s policy (rows with NaN states: NaN).
     An ensemble checkpoint replays as the daemon flies it: the members' mean and spread
-    (``mc_samples`` is then not used)."""
+    (``mc_samples`` is then not used); a pad-frame policy's mean plus the recorded pad
+    velocity estimate."""
     x = cols.state.astype(np.float64)
     std = unc = None
     if ckpt.members or mc_samples:
@@ -93,6 +95,8 @@ def replay_columns(cols: SampleColumns, ckpt: Checkpoint, *, mc_samples: int = 0
         unc = batch.uncertainty if batch is not None else np.empty(0)
     else:
         action = ckpt.model.predict(x) if len(x) else np.empty((0, 4))
+    if ckpt.spec.pad_frame:  # as the daemon flew it: plus the pad velocity it estimated
+        action = action + frame_offsets(ckpt.spec, cols.pad_vel_heading_est_mps)
     versions = tuple(sorted({int(v) for v in cols.policy_version.tolist() if v >= 0}))
     f64 = np.float64
     return Replay(episode, kind, ckpt.version, mc_samples, versions, cols.t_s.astype(f64),

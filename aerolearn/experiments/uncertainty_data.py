@@ -48,6 +48,7 @@ from aerolearn.experiments.evaluate import (
     SUCCESS_RADIUS_M,
     BatchedFleet,
     Observations,
+    command_offsets,
     enveloped,
     policy_inputs,
 )
@@ -77,15 +78,19 @@ class Session:
     human_y: Arr
 
 
-def human_samples(buffer: ReplayBuffer) -> tuple[Arr, Arr, NDArray[np.int64], NDArray[np.bool_]]:
-    """(X, Y, episode index, is-demonstration) of every finite human sample, in order."""
+def human_samples(buffer: ReplayBuffer, pad_frame: bool = False
+                  ) -> tuple[Arr, Arr, NDArray[np.int64], NDArray[np.bool_]]:
+    """(X, Y, episode index, is-demonstration) of every finite human sample, in order
+    (``pad_frame``: Y relative to the pad's motion, as the trainer regresses it)."""
     xs, ys, eps, demo = [], [], [], []
     for span in buffer.episodes():
         c = buffer.episode_arrays(span.episode_index)
-        m = (c.source == Source.HUMAN) & np.isfinite(c.state).all(1) \
-            & np.isfinite(c.human_action).all(1)
+        y = c.human_action.astype(np.float64)
+        if pad_frame:
+            y[:, :2] -= c.pad_vel_heading_est_mps
+        m = (c.source == Source.HUMAN) & np.isfinite(c.state).all(1) & np.isfinite(y).all(1)
         xs.append(c.state[m].astype(np.float64))
-        ys.append(c.human_action[m].astype(np.float64))
+        ys.append(y[m])
         eps.append(np.full(int(m.sum()), span.episode_index, np.int64))
         demo.append(np.full(int(m.sum()), span.kind == EpisodeKind.DEMONSTRATION))
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(eps), np.concatenate(demo)
@@ -106,7 +111,7 @@ def load_session(data_dir: Path, cfg: AppConfig) -> Session:
             raise AerolearnError(f"{data_dir}/dataset: states of width {cols.state_dim}, "
                                  f"[features] gives {cfg.features.n_inputs}")
         buffer.load_episodes(cols)
-    x, y, ep, demo = human_samples(buffer)
+    x, y, ep, demo = human_samples(buffer, cfg.features.pad_frame)
     if demo.sum() < 2:
         raise AerolearnError(f"{data_dir}/dataset: no demonstration samples")
     return Session(versions, x[demo], ep[demo], x, y)
@@ -161,7 +166,7 @@ def fly_scored(model: Model, ck: Checkpoint, cfg: SimConfig, starts: Sequence[St
     while not fleet.done.all() and tick < int(1e7):
         obs, active = fleet.observe(), ~fleet.done
         x = policy_inputs(obs, ck.spec)
-        act = np.asarray(model.predict(x), dtype=np.float64)
+        act = np.asarray(model.predict(x), dtype=np.float64) + command_offsets(obs, ck.spec)
         demo = np.zeros((n, 4))
         for i in map(int, np.flatnonzero(active)):
             cmd, phases[i] = landing_command(_view(obs, i), phases[i], float(yaw_ref[i]), pilot)

@@ -154,6 +154,7 @@ def _metadata(ckpt: Checkpoint, sha256: str) -> dict[str, Any]:
         "feature_spec": {
             "yaw_encoding": ckpt.spec.yaw_encoding,
             "velocity": ckpt.spec.velocity,
+            "command_frame": ckpt.spec.command_frame,
             "input_names": list(ckpt.spec.input_names),
             "output_names": list(ckpt.spec.output_names),
         },
@@ -235,19 +236,21 @@ def _check_compatible(
 
 
 def _check_features(path: Path, have_spec: Mapping[str, Any], spec: FeatureSpec) -> None:
-    """The checkpoint's inputs must be the configured ones (a checkpoint from before the
-    velocity features has none)."""
+    """The checkpoint's inputs and command frame must be the configured ones (a checkpoint
+    from before the velocity features has none; from before command_frame, 'vehicle')."""
     have_vel = have_spec.get("velocity", "none")
     have_yaw = have_spec.get("yaw_encoding")
+    have_frame = have_spec.get("command_frame", "vehicle")
     names = have_spec.get("input_names")
-    if have_yaw == spec.yaw_encoding and have_vel == spec.velocity and names == list(
-        spec.input_names
-    ):
+    if (have_yaw == spec.yaw_encoding and have_vel == spec.velocity
+            and have_frame == spec.command_frame and names == list(spec.input_names)):
         return
+    frame = f", command_frame={have_frame!r}" if have_frame != "vehicle" else ""
     raise CheckpointError(
         str(path), f"incompatible features: trained with yaw_encoding={have_yaw!r}, "
-        f"velocity={have_vel!r} (inputs {names}), but [features] here is {spec.describe()} (inputs "
-        f"{list(spec.input_names)}): set [features] to the checkpoint's, or train a new policy",
+        f"velocity={have_vel!r}{frame} (inputs {names}), but [features] here is "
+        f"{spec.describe()} (inputs {list(spec.input_names)}): set [features] to the "
+        "checkpoint's, or train a new policy",
     )
 
 

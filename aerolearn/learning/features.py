@@ -40,6 +40,17 @@ by :class:`aerolearn.daemon.pad_track.PadVelocityFilter`, the truth in
 :mod:`aerolearn.experiments.evaluate`) minus the vehicle's. ``"both"`` adds both; their
 sum is the pad's own velocity, which the demonstrator feeds forward. :func:`state_vector`
 (one tick) and :func:`state_matrix` (a batch) are the only places these vectors are built.
+
+Command frame (``[features] command_frame``, beyond the paper; ``"vehicle"`` keeps its
+outputs). ``"pad"`` makes the policy command its horizontal velocity *relative to the
+pad's motion*: the daemon adds the pad's estimated world velocity, in the heading frame
+(:func:`pad_velocity_heading`), to the network's forward and right outputs before the
+envelope, and training regresses on the human's command minus the same estimate, as
+recorded at that tick (``Sample.pad_vel_heading_est_mps``). On a static pad the estimate
+is ≈ 0 and nothing changes; on a pad moving at a steady velocity the landing in the pad's
+frame is the static landing the demonstrations show (Galilean invariance, up to the
+autopilot's velocity tracking), so no input has to carry the pad's motion. The inputs are
+unchanged: ``command_frame`` combines with any ``velocity``.
 """
 
 from __future__ import annotations
@@ -57,6 +68,8 @@ from aerolearn.core.config import check_choice
 YawEncoding = Literal["sincos", "raw", "none"]
 VelocityFeatures = Literal["none", "vehicle", "pad_relative", "both"]
 VELOCITY_CHOICES: tuple[str, ...] = ("none", "vehicle", "pad_relative", "both")
+CommandFrame = Literal["vehicle", "pad"]
+COMMAND_FRAMES: tuple[str, ...] = ("vehicle", "pad")
 VEHICLE_VELOCITY_NAMES = ("vel_forward_mps", "vel_right_mps", "vel_down_mps")
 PAD_VELOCITY_NAMES = ("pad_rel_vel_forward_mps", "pad_rel_vel_right_mps")
 NAN2: tuple[float, float] = (math.nan, math.nan)
@@ -75,10 +88,17 @@ class FeatureSpec:
 
     yaw_encoding: YawEncoding = "none"
     velocity: VelocityFeatures = "none"
+    command_frame: CommandFrame = "vehicle"
 
     def __post_init__(self) -> None:
         check_choice("yaw_encoding", self.yaw_encoding, ("sincos", "raw", "none"))
         check_choice("velocity", self.velocity, VELOCITY_CHOICES)
+        check_choice("command_frame", self.command_frame, COMMAND_FRAMES)
+
+    @property
+    def pad_frame(self) -> bool:
+        """The policy's horizontal outputs are relative to the pad's estimated motion."""
+        return self.command_frame == "pad"
 
     @property
     def vehicle_velocity(self) -> bool:
@@ -91,8 +111,10 @@ class FeatureSpec:
         return self.velocity in ("pad_relative", "both")
 
     def describe(self) -> str:
-        """The spec as its config keys say it, e.g. ``yaw_encoding='none', velocity='both'``."""
-        return f"yaw_encoding={self.yaw_encoding!r}, velocity={self.velocity!r}"
+        """The spec as its config keys say it, e.g. ``yaw_encoding='none', velocity='both'``
+        (``command_frame`` only when it is not the paper's ``'vehicle'``)."""
+        frame = f", command_frame={self.command_frame!r}" if self.pad_frame else ""
+        return f"yaw_encoding={self.yaw_encoding!r}, velocity={self.velocity!r}{frame}"
 
     @property
     def input_names(self) -> tuple[str, ...]:
@@ -121,6 +143,38 @@ def to_heading(north: float, east: float, yaw_rad: float) -> tuple[float, float]
     """A world (north, east) vector in the heading frame (forward, right)."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return c * north + s * east, -s * north + c * east
+
+
+def pad_velocity_heading(pad_vel_ned_mps: Sequence[float], yaw_rad: float
+                         ) -> tuple[float, float]:
+    """The pad's world velocity (north, east[, down]) in the heading frame (forward,
+    right): the offset between the pad frame's commands and the vehicle's; NaN in, NaN out."""
+    return to_heading(float(pad_vel_ned_mps[0]), float(pad_vel_ned_mps[1]), float(yaw_rad))
+
+
+def pad_velocity_heading_matrix(pad_vel_ned_mps: Arr, yaw_rad: Arr) -> Arr:
+    """:func:`pad_velocity_heading` for N rows: (N, 2) from (N, 2 or 3) and (N,)."""
+    p, yaw = np.asarray(pad_vel_ned_mps, np.float64), np.asarray(yaw_rad, np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1]], axis=1)
+
+
+def frame_offset(spec: FeatureSpec, pad_vel_heading_mps: Sequence[float]
+                 ) -> tuple[float, float, float, float]:
+    """What to add to the network's output (forward, right, down, yaw rate) to get the
+    command: the pad's heading-frame velocity in the pad frame, zero in the vehicle frame."""
+    if not spec.pad_frame:
+        return (0.0, 0.0, 0.0, 0.0)
+    return (float(pad_vel_heading_mps[0]), float(pad_vel_heading_mps[1]), 0.0, 0.0)
+
+
+def frame_offsets(spec: FeatureSpec, pad_vel_heading_mps: Arr) -> Arr:
+    """:func:`frame_offset` for N rows: (N, 4) from (N, 2)."""
+    p = np.asarray(pad_vel_heading_mps, np.float64)
+    out = np.zeros((p.shape[0], N_OUTPUTS))
+    if spec.pad_frame:
+        out[:, :2] = p[:, :2]
+    return out
 
 
 def state_vector(

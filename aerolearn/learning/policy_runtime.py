@@ -156,7 +156,7 @@ class PolicyRuntime:
 
     async def _train(self, buffer: ReplayBuffer, epochs: int) -> TrainingReport:
         assert self._trainer is not None, "PolicyRuntime.start() not called"
-        x, y = buffer.training_arrays()
+        x, y = buffer.training_arrays(pad_frame=self.cfg.features.pad_frame)
         if len(x) < 2 * self.trainer_cfg.batch_size:
             return TrainingReport(False, f"only {len(x)} human samples", self.version, epochs,
                                   len(x), 0.0)
@@ -164,7 +164,8 @@ class PolicyRuntime:
         init_members = self.checkpoint.members if self.checkpoint is not None else ()
         self._trainings += 1
         seed = self.trainer_cfg.seed + 7919 * self._trainings
-        n_demo = len(buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION])[0])
+        n_demo = len(buffer.training_arrays(kinds=[EpisodeKind.DEMONSTRATION],
+                                            pad_frame=self.cfg.features.pad_frame)[0])
         data = DataSummary(n_samples=len(x), n_demonstration=n_demo,
                            n_intervention=len(x) - n_demo, n_episodes=len(buffer.episodes()))
         out = await self._trainer.train(x, y, init=init, init_members=init_members,

@@ -100,7 +100,7 @@ def test_info_json_describes_features_and_counts(tmp_path: Path) -> None:
     write(tmp_path, 0, 5, from_index=0)
     write(tmp_path, 1, 3, from_index=5, kind=EpisodeKind.AUTONOMOUS)
     info = json.loads((tmp_path / "meta" / "info.json").read_text())
-    assert info["fps"] == 50.0 and info["format_version"] == 2 and info["state_dim"] == DIM
+    assert info["fps"] == 50.0 and info["format_version"] == 3 and info["state_dim"] == DIM
     assert info["total_episodes"] == 2 and info["total_frames"] == 8
     assert info["frames_by_source"] == {"HUMAN": 7, "POLICY": 1, "BASELINE": 0, "FAILSAFE": 0}
     st = info["features"]["observation.state"]

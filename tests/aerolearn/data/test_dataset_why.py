@@ -23,6 +23,7 @@ from aerolearn.core.types import (
 )
 from aerolearn.data.buffer import WHY_FIELDS
 from aerolearn.data.dataset import (
+    PAD_VEL_COLUMN,
     episode_files,
     file_sha256,
     load_dataset,
@@ -96,7 +97,7 @@ def test_why_columns_round_trip_and_are_summarised_per_episode(tmp_path: Path) -
     assert {c for c, _f, _t in WHY_COLUMNS} <= set(table.column_names)
     assert table.column("hold_reason").to_pylist()[:3] == [0, 0, int(HoldReason.STALE_PAD)]
     info = json.loads((tmp_path / "meta" / "info.json").read_text())
-    assert info["format_version"] == 2
+    assert info["format_version"] == 3
     assert info["features"]["hold_reason"]["names"][2] == "STALE_PAD"
     recs, _ = read_episodes_jsonl(tmp_path / "meta" / "episodes.jsonl")
     for r, want in zip(recs, ticks, strict=True):
@@ -145,7 +146,7 @@ def test_dataset_info_shows_reasons_per_episode_and_in_total(
 def downgrade_to_format_1(root: Path) -> None:
     """Rewrite ``root`` as the previous aerolearn left it: no why columns, no ``why`` or
     ``wall_start_unix_s`` in the metadata, info.json format 1."""
-    why_cols = [c for c, _f, _t in WHY_COLUMNS]
+    why_cols = [c for c, _f, _t in WHY_COLUMNS] + [PAD_VEL_COLUMN]
     lines = []
     for _i, path in episode_files(root).items():
         t = pq.read_table(path).drop_columns(why_cols)
@@ -169,8 +170,9 @@ def test_a_format_1_dataset_still_loads_and_is_continued(
     record(tmp_path, {0: 30})
     downgrade_to_format_1(tmp_path)
     old = pq.read_table(episode_files(tmp_path)[0])
-    assert "hold_reason" not in old.column_names
+    assert "hold_reason" not in old.column_names and PAD_VEL_COLUMN not in old.column_names
     cols = read_episode(episode_files(tmp_path)[0])
+    assert np.isnan(cols.pad_vel_heading_est_mps).all()  # format 3's column: not recorded
     failsafe = cols.source == int(Source.FAILSAFE)
     assert failsafe.any() and (~failsafe).any()
     assert (cols.hold_reason[failsafe] == int(HoldReason.UNRECORDED)).all()

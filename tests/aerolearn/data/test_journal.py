@@ -58,7 +58,8 @@ def journal_bytes(n: int, end: bool = False) -> bytes:
 
 def test_record_round_trip_and_size() -> None:
     codec = RecordCodec(DIM)
-    assert codec.record_size == 142 + 4 * DIM
+    assert codec.record_size == 150 + 4 * DIM
+    assert RecordCodec(DIM, version=2).record_size == 142 + 4 * DIM
     assert RecordCodec(DIM, version=1).record_size == 124 + 4 * DIM
     s = sample(3)
     rec = codec.encode(s)
@@ -108,12 +109,12 @@ def test_bad_header_yields_nothing_and_new_version_is_refused(tmp_path: Path) ->
     p.write_bytes(bytes(data))
     got = read_journal(p)
     assert got.episode_index is None and got.samples == () and got.torn
-    v3 = bytearray(journal_bytes(2))
-    struct.pack_into("<H", v3, 8, 3)
+    v4 = bytearray(journal_bytes(2))
+    struct.pack_into("<H", v4, 8, 4)
     hdr_end = len(encode_header(7, DIM, b'{"kind": "AUTONOMOUS"}')) - 4
-    struct.pack_into("<I", v3, hdr_end, zlib.crc32(bytes(v3[:hdr_end])))
-    p.write_bytes(bytes(v3))
-    with pytest.raises(JournalError, match="version 3"):
+    struct.pack_into("<I", v4, hdr_end, zlib.crc32(bytes(v4[:hdr_end])))
+    p.write_bytes(bytes(v4))
+    with pytest.raises(JournalError, match="version 4"):
         read_journal(p)
 
 
@@ -129,6 +130,21 @@ def test_version_1_journal_still_recovers_with_why_not_recorded(tmp_path: Path) 
     assert not got.torn and got.end_json == b'{"outcome": null}'
     assert same(list(got.samples), [sample(f) for f in range(3)])
     assert all(s.authority == -1 and math.isnan(s.telemetry_age_s) for s in got.samples)
+
+
+def test_pad_velocity_round_trips_and_a_version_2_journal_reads_it_as_not_recorded(
+        tmp_path: Path) -> None:
+    s = dataclasses.replace(sample(1), pad_vel_heading_est_mps=(0.25, -0.125))
+    codec = RecordCodec(DIM)
+    back = codec.decode(codec.encode(s), 0)
+    assert back is not None and back.pad_vel_heading_est_mps == (0.25, -0.125)
+    v2 = RecordCodec(DIM, version=2)
+    data = encode_header(7, DIM, b'{"kind": "AUTONOMOUS"}', version=2)
+    p = tmp_path / "v2.journal"
+    p.write_bytes(data + b"".join(v2.encode(sample(f)) for f in range(3)))
+    got = read_journal(p)
+    assert [x.frame_index for x in got.samples] == [0, 1, 2]
+    assert all(math.isnan(v) for x in got.samples for v in x.pad_vel_heading_est_mps)
 
 
 def test_why_fields_round_trip_through_the_journal() -> None:
