@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from aerolearn.core.argparsing import EXIT_USAGE, Parser, int_in, print_error
-from aerolearn.core.errors import AerolearnError
+from aerolearn.core.errors import AerolearnError, ConfigError
 from aerolearn.ops import cli_ops
 from aerolearn.ops.logsetup import add_log_flags, configure_logging, level_from_args
 
@@ -130,12 +130,19 @@ def _parser() -> Parser:
     ev.add_argument("--n", type=int_in(1, 1_000_000), default=1000,
                     help="starts (default: %(default)s)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the starts (default: 0)")
-    ev.add_argument("--pad", choices=["static", "moving"], default="static",
-                    help="pad motion (default: %(default)s)")
+    ev.add_argument("--pad", choices=["static", "moving"], default=None,
+                    help="pad motion (default: static; not with --scenario)")
+    ev.add_argument("--scenario", default=None, metavar="NAME",
+                    help="fly this scenario of --suite instead: its SITL config, pad, "
+                    "payload, start ring and camera model (default: none)")
+    ev.add_argument("--suite", default=None, metavar="NAME",
+                    help="the suite of --scenario: a suite in configs/scenarios/ by name, or "
+                    "a TOML path (default: default)")
     ev.add_argument("--baselines", default="",
                     help="also fly these, e.g. pid,lqr,mrac (default: none)")
     ev.add_argument("--serial", action="store_true",
-                    help="one scalar SITL per start: the slow reference path (default: batched)")
+                    help="one scalar SITL per start: the slow reference path, not with "
+                    "--scenario (default: batched)")
 
     rf = sub.add_parser("rosflight", help="'setup': set a ROSflight board's session parameters, "
                         "calibrate accel/baro, write (README: ROSflight board setup)")
@@ -259,16 +266,36 @@ def _dispatch(args: argparse.Namespace) -> int:
         return cmd_replay(args.episode, args.data_dir, args.config, args.policy, args.version,
                           args.mc_samples, args.plot)
     if args.cmd == "evaluate":
-        from aerolearn.experiments.evaluate import cmd_evaluate
-
-        return cmd_evaluate(args.policies, args.config, n=args.n, seed=args.seed,
-                            pad_motion=args.pad, serial=args.serial,
-                            baselines=[b for b in args.baselines.split(",") if b])
+        return _evaluate(args)
     if args.cmd == "rosflight":
         from aerolearn.links.rosflight.setup import cmd_setup
 
         return cmd_setup(args.config, args.set, calibrate=not args.no_calibrate)
     raise AssertionError(args.cmd)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    """``aerolearn evaluate``: the nominal path, or one scenario of a suite."""
+    baselines = [b for b in args.baselines.split(",") if b]
+    if args.scenario is None:
+        if args.suite is not None:
+            raise ConfigError("--suite", "names the suite of --scenario; give --scenario NAME")
+        from aerolearn.experiments.evaluate import cmd_evaluate
+
+        return cmd_evaluate(args.policies, args.config, n=args.n, seed=args.seed,
+                            pad_motion=args.pad or "static", serial=args.serial,
+                            baselines=baselines)
+    if args.pad is not None:
+        raise ConfigError("--pad", "not with --scenario: the scenario sets the pad (its "
+                          "motion, speed and heading)")
+    if args.serial:
+        raise ConfigError("--serial", "not with --scenario: scenarios fly on the batched SITL "
+                          "only (camera model, payload)")
+    from aerolearn.experiments.scenario_run import cmd_evaluate_scenario
+
+    return cmd_evaluate_scenario(args.policies, args.config, args.scenario,
+                                 args.suite or "default", n=args.n, seed=args.seed,
+                                 baselines=baselines)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,11 @@ height above the surface below, velocity, the pad's velocity — not the daemon'
 altitude filter and pad-velocity filter:
 this measures the control law over many starts, not the sensing. The policy flies its
 deterministic forward pass (dropout off) unless ``mc_samples`` asks for the MC-dropout mean.
+
+``--scenario NAME`` flies one scenario of a suite instead, as ``aerolearn experiment
+scenarios`` flies it — its SITL config, pad, payload, start ring, and the pad through the
+camera model: :func:`aerolearn.experiments.scenario_run.evaluate_scenario` (that module
+builds on this one, so the command body for it lives there).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +41,9 @@ from sitl.batched import BatchedSim
 from sitl.physics.plant import ARRAY
 from sitl.sim import PadConfig, SimConfig, Simulator
 from sitl.world.pad import surface_height
+
+if TYPE_CHECKING:
+    from aerolearn.daemon.settings import AppConfig
 
 Arr = NDArray[np.float64]
 SUCCESS_RADIUS_M = 0.15  # "landed well": on the pad and within 15 cm of its centre
@@ -342,34 +350,51 @@ def baseline_actors(names: Sequence[str]) -> dict[str, Callable[[int], Actor]]:
     return {name: maker(BASELINES[name]) for name in names}
 
 
-def cmd_evaluate(policies: str, config: str, *, n: int, seed: int, pad_motion: str,
-                 baselines: Sequence[str], serial: bool = False) -> int:
-    """``aerolearn evaluate``: the table of :func:`evaluate` for the newest good policy."""
-    from aerolearn.core.errors import AerolearnError, ConfigError
-    from aerolearn.daemon.settings import load_settings
-    from aerolearn.learning.checkpoint import PolicyStore
-    from sitl.world.starts import ring_starts
+def check_options(n: int, baselines: Sequence[str]) -> None:
+    """``aerolearn evaluate``'s ``--n`` and ``--baselines``, checked before anything loads."""
+    from aerolearn.core.errors import ConfigError
 
     if n < 1:
         raise ConfigError("--n", f"got {n}; must be >= 1", value=n)
     unknown = sorted(set(baselines) - set(BASELINES))
     if unknown:
         raise ConfigError("--baselines", f"unknown {unknown}; choose from {sorted(BASELINES)}")
-    cfg = load_settings(config)
-    sim_cfg = getattr(cfg.link, "sim", None) or SimConfig()
+
+
+def store_actors(policies: str, cfg: AppConfig, baselines: Sequence[str]
+                 ) -> dict[str, Callable[[int], Actor]]:
+    """The newest good policy of the store (``policy vN``), then the named baselines."""
+    from aerolearn.core.errors import AerolearnError
+    from aerolearn.learning.checkpoint import PolicyStore
+
     scan = PolicyStore(policies, cfg.policy, cfg.features).latest_good()
     if scan.checkpoint is None:
         why = "; ".join(f"v{r.version}: {r.reason}" for r in scan.refused) or "no versions"
         raise AerolearnError(f"{policies}: no policy that loads ({why})")
     ck = scan.checkpoint
-    speed = 0.0 if pad_motion == "static" else cfg.session.moving_speed_mps
-    pad = PadConfig(motion="static") if pad_motion == "static" else PadConfig(
-        motion="line", speed_mps=speed)
+
     def make_policy(_n: int) -> Actor:
         return checkpoint_actor(ck)
 
     actors: dict[str, Callable[[int], Actor]] = {f"policy v{ck.version}": make_policy}
     actors.update(baseline_actors(baselines))
+    return actors
+
+
+def cmd_evaluate(policies: str, config: str, *, n: int, seed: int, pad_motion: str,
+                 baselines: Sequence[str], serial: bool = False) -> int:
+    """``aerolearn evaluate``: the table of :func:`evaluate` for the newest good policy
+    (with ``--scenario``: :func:`aerolearn.experiments.scenario_run.cmd_evaluate_scenario`)."""
+    from aerolearn.daemon.settings import load_settings
+    from sitl.world.starts import ring_starts
+
+    check_options(n, baselines)
+    cfg = load_settings(config)
+    sim_cfg = getattr(cfg.link, "sim", None) or SimConfig()
+    actors = store_actors(policies, cfg, baselines)
+    speed = 0.0 if pad_motion == "static" else cfg.session.moving_speed_mps
+    pad = PadConfig(motion="static") if pad_motion == "static" else PadConfig(
+        motion="line", speed_mps=speed)
     starts = ring_starts(seed, n)
     fleet = ScalarFleet if serial else BatchedFleet
     print(f"aerolearn evaluate: {n} starts (seed {seed}), {pad_motion} pad, "

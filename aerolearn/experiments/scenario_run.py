@@ -23,6 +23,10 @@ written whole when all its controllers have flown; resume skips it unless the sc
 the policies or the settings changed — its fingerprint), ``NAME.md|json`` (the table),
 ``summary.md|json`` and ``scenarios.png`` (see :mod:`aerolearn.experiments.scenario_report`).
 
+``aerolearn evaluate POLICIES --scenario NAME`` flies one scenario the same way (same
+fleet, same loop) for a policy store and the baselines, from N starts, and prints the
+evaluate table (:func:`evaluate_scenario`).
+
 With ``--ray``: the paper seeds as Ray tasks (:mod:`aerolearn.experiments.ray_engine`), then
 one task per (seed, scenario) (:func:`run_scenarios_on_ray`, here so that the Ray engine
 does not import the suite).
@@ -37,7 +41,7 @@ import socket
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -46,20 +50,26 @@ import numpy as np
 
 from aerolearn.control import BASELINES
 from aerolearn.core.errors import AerolearnError, ConfigError
+from aerolearn.core.types import StartPose
 from aerolearn.cues.levels import CueThresholds, calibrate
 from aerolearn.daemon.settings import AppConfig
 from aerolearn.experiments.camera import CameraFleet
 from aerolearn.experiments.evaluate import (
+    HEADER,
     SUCCESS_RADIUS_M,
     Actor,
     BatchedFleet,
+    Summary,
     baseline_actor,
+    check_options,
     checkpoint_actor,
     enveloped,
     policy_inputs,
+    store_actors,
+    summarise,
 )
 from aerolearn.experiments.results import read_rows
-from aerolearn.experiments.scenarios import Scenario, Suite
+from aerolearn.experiments.scenarios import REPO, Scenario, Suite, find_scenario, load_suite
 from aerolearn.experiments.uncertainty_data import CAL_MAX_STATES, load_session
 from aerolearn.experiments.uncertainty_metrics import replay_cue
 from aerolearn.learning.checkpoint import Checkpoint
@@ -110,6 +120,13 @@ def _estimator(ck: Checkpoint, samples: int, cfg: AppConfig) -> Estimator:
         return EnsembleEstimator(ck.ensemble, version=ck.version, pin=False, dtype=np.float64)
     return MCDropoutEstimator(ck.model, version=ck.version, samples=samples, masks="bank",
                               seed=cfg.policy.seed + ck.version, pin=False)
+
+
+def scenario_starts(sc: Scenario, seed: int, n: int) -> list[StartPose]:
+    """N seeded starts on the scenario's start ring, around its pad's start."""
+    r = sc.starts
+    return ring_starts(seed, n, r.r_min_m, r.r_max_m, r.alt_min_m, r.alt_max_m,
+                       pad_ne_m=sc.pad.start_ne_m)
 
 
 def make_fleet(sc: Scenario, starts: list[Any], seed: int, stale_s: float) -> CameraFleet:
@@ -182,9 +199,7 @@ def fly_scenario(sc: Scenario, seed: int, pol: SeedPolicies, suite: Suite, cfg: 
                  ) -> list[dict[str, Any]]:
     """Every controller of the suite on M starts of one scenario; one row per episode."""
     st = suite.settings
-    r = sc.starts
-    starts = ring_starts(STARTS_SEED + seed, st.starts, r.r_min_m, r.r_max_m, r.alt_min_m,
-                         r.alt_max_m, pad_ne_m=sc.pad.start_ne_m)
+    starts = scenario_starts(sc, STARTS_SEED + seed, st.starts)
     rows: list[dict[str, Any]] = []
     for name in st.controllers:
         fleet = make_fleet(sc, starts, seed, cfg.telemetry.stale_s)
@@ -290,6 +305,44 @@ def run_scenarios(cfg: AppConfig, out: Path, seeds: int, suite: Suite, *,
     return write_report(out, suite)
 
 
+# ---- `aerolearn evaluate --scenario`: one scenario, N starts, the evaluate table --------
+
+def evaluate_scenario(actors: dict[str, Callable[[int], Actor]], sc: Scenario, cfg: AppConfig,
+                      *, n: int, seed: int) -> list[Summary]:
+    """Each named actor flown on the scenario as the suite flies it (:func:`make_fleet`,
+    :func:`fly_controller`: its SITL config, pad, payload and camera) from N seeded starts
+    on its ring (:func:`scenario_starts`); one summary each."""
+    starts = scenario_starts(sc, seed, n)
+    out = []
+    for name, make in actors.items():
+        t0 = time.perf_counter()
+        fleet = make_fleet(sc, starts, seed, cfg.telemetry.stale_s)
+        outcomes, _ = fly_controller(fleet, make(n), cfg)
+        out.append(summarise(name, outcomes, time.perf_counter() - t0))
+    return out
+
+
+def cmd_evaluate_scenario(policies: str, config: str, scenario: str, suite_name: str, *,
+                          n: int, seed: int, baselines: Sequence[str]) -> int:
+    """``aerolearn evaluate POLICIES --scenario NAME [--suite S]``: the table of
+    :func:`evaluate_scenario`; the suite and the scenario are checked before the store."""
+    from aerolearn.daemon.settings import load_settings
+    from sitl.sim import SimConfig
+
+    check_options(n, baselines)
+    cfg = load_settings(config)
+    suite = load_suite(suite_name, getattr(cfg.link, "sim", None) or SimConfig(), REPO)
+    sc = find_scenario(suite, scenario)
+    actors = store_actors(policies, cfg, baselines)
+    print(f"aerolearn evaluate: {n} starts (seed {seed}), scenario {sc.name} of suite "
+          f"{suite.name} ({sc.description}), batched SITL, pad through the camera model",
+          flush=True)
+    print(HEADER)
+    for s in evaluate_scenario(actors, sc, cfg, n=n, seed=seed):
+        print(s.row(), flush=True)
+    return 0
+
+
 # ---- the scenario suite: one task per (seed, scenario) ---------------------------------
 
 @dataclass(frozen=True)
@@ -309,7 +362,7 @@ def scenario_task(cfg: AppConfig, seed: int, name: str, suite: Suite,
 
     t0 = time.perf_counter()
     os.environ.update(THREAD_ENV)
-    sc = next(sc for sc in suite.scenarios if sc.name == name)
+    sc = find_scenario(suite, name)
     with tempfile.TemporaryDirectory(prefix=f"aerolearn-seed{seed:03d}-{name}-") as tmp:
         root = seed_dir(Path(tmp), seed)
         unpack_dir(files, root)
@@ -348,7 +401,6 @@ def cmd_scenarios(config: str, out: str, seeds: int, suite_name: str, *,
 
     from aerolearn.daemon.settings import load_settings
     from aerolearn.experiments.experiment import quick_config
-    from aerolearn.experiments.scenarios import REPO, load_suite
     from sitl.sim import SimConfig
 
     cfg = load_settings(config)

@@ -208,3 +208,12 @@ def load_suite(name: str, base: SimConfig, repo: Path) -> Suite:
                           source=source)
     scenarios = tuple(load_scenario(n, t, base, source) for n, t in tables.items())
     return Suite(path.stem, path, settings, scenarios)
+
+
+def find_scenario(suite: Suite, name: str) -> Scenario:
+    """The scenario ``name`` of ``suite``; an unknown name lists the suite's scenarios."""
+    for sc in suite.scenarios:
+        if sc.name == name:
+            return sc
+    raise ConfigError("--scenario", f"no scenario {name!r} in suite {suite.name} ({suite.path});"
+                      f" known: {', '.join(sc.name for sc in suite.scenarios)}")
