@@ -158,8 +158,12 @@ class PolicyRuntime:
         assert self._trainer is not None, "PolicyRuntime.start() not called"
         x, y = buffer.training_arrays(pad_frame=self.cfg.features.pad_frame)
         if len(x) < 2 * self.trainer_cfg.batch_size:
-            return TrainingReport(False, f"only {len(x)} human samples", self.version, epochs,
-                                  len(x), 0.0)
+            why = f"only {len(x)} human samples"
+            if self.cfg.features.pad_frame and buffer.human_count > len(x):
+                why += (f" with a pad-velocity estimate (of {buffer.human_count}; data "
+                        "recorded before dataset format 3 has none, and command_frame = "
+                        "'pad' trains on it)")
+            return TrainingReport(False, why, self.version, epochs, len(x), 0.0)
         init = self.checkpoint.model if self.checkpoint is not None else None
         init_members = self.checkpoint.members if self.checkpoint is not None else ()
         self._trainings += 1

@@ -61,7 +61,8 @@ def test_the_offset_is_horizontal_and_only_in_the_pad_frame() -> None:
     np.testing.assert_array_equal(frame_offsets(FeatureSpec(), np.ones((2, 2))), np.zeros((2, 4)))
     np.testing.assert_array_equal(frame_offsets(PAD, np.array([[0.3, -0.2]])),
                                   [[0.3, -0.2, 0.0, 0.0]])
-    assert "command_frame='pad'" in PAD.describe() and "command_frame" not in FeatureSpec().describe()
+    assert "command_frame='pad'" in PAD.describe()
+    assert "command_frame" not in FeatureSpec().describe()
 
 
 def _snap(pad_vel_ned: tuple[float, float], yaw_rad: float) -> Snapshot:
@@ -118,3 +119,17 @@ def test_a_checkpoint_of_one_frame_is_refused_by_the_other(tmp_path: Path) -> No
     save_checkpoint(_ckpt(FeatureSpec()), tmp_path / "veh")
     with pytest.raises(CheckpointError, match="command_frame"):
         load_checkpoint(tmp_path / "veh", PolicyConfig(), PAD)
+
+
+def test_replay_adds_the_recorded_estimate_to_a_pad_frame_policy() -> None:
+    from aerolearn.data.buffer import SampleColumns
+    from aerolearn.experiments.replay import replay_columns
+
+    samples = [_sample(i, (0.1, 0.0, 0.2, 0.0), (0.05 * i, -0.1)) for i in range(4)]
+    cols = SampleColumns.from_samples(samples, 3)
+    pad, vehicle = _ckpt(PAD), _ckpt(FeatureSpec())  # the same weights
+    net = vehicle.model.predict(cols.state.astype(np.float64))
+    np.testing.assert_allclose(replay_columns(cols, vehicle).action, net)
+    shifted = net.copy()
+    shifted[:, :2] += cols.pad_vel_heading_est_mps
+    np.testing.assert_allclose(replay_columns(cols, pad).action, shifted, atol=1e-6)
