@@ -9,6 +9,7 @@ run`` leaves them.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,6 +21,45 @@ from aerolearn.daemon.settings import load_settings
 from aerolearn.experiments.session import Phase, PhaseResult, run_phases
 from sitl.world.pad import PadConfig
 from sitl.world.starts import paper_starts
+
+
+def terminal_screen(data: str, cols: int | None = None) -> list[str]:
+    """What a terminal shows after ``data`` (CR, newline, erase-to-end ``ESC[K``; other
+    control characters ignored): ``cols`` columns with autowrap, or unbounded; trailing
+    blanks dropped."""
+    rows: list[list[str]] = [[]]
+    r = c = 0
+    i = 0
+    while i < len(data):
+        ch = data[i]
+        if data.startswith("\x1b[K", i):
+            del rows[r][c:]
+            i += 3
+            continue
+        if ch == "\r":
+            c = 0
+        elif ch == "\n":
+            r, c = r + 1, 0
+            if r == len(rows):
+                rows.append([])
+        elif ch >= " ":
+            if cols is not None and c == cols:  # autowrap
+                r, c = r + 1, 0
+                if r == len(rows):
+                    rows.append([])
+            row = rows[r]
+            if len(row) <= c:
+                row.extend(" " * (c - len(row) + 1))
+            row[c] = ch
+            c += 1
+        i += 1
+    return ["".join(row).rstrip() for row in rows]
+
+
+@pytest.fixture(scope="session")
+def screen() -> Callable[..., list[str]]:
+    """:func:`terminal_screen`, for the console and status-line tests."""
+    return terminal_screen
 
 
 @pytest.fixture(scope="session")

@@ -17,6 +17,7 @@ import struct
 import subprocess
 import sys
 import termios
+from collections.abc import Callable
 from pathlib import Path
 
 from aerolearn.core.console import Console, ConsoleHandler
@@ -57,43 +58,13 @@ print("DONE", file=sys.stderr)
 WARNINGS = [f"WARNING aerolearn.link: warning {i} from the link" for i in (25, 75, 125, 175)]
 
 
-def screen(data: str, cols: int = COLS) -> list[str]:
-    """What a terminal of ``cols`` columns shows after ``data`` (no scrollback limit)."""
-    rows: list[list[str]] = [[]]
-    r = c = 0
-    i = 0
-    while i < len(data):
-        ch = data[i]
-        if data.startswith("\x1b[K", i):
-            del rows[r][c:]
-            i += 3
-            continue
-        if ch == "\r":
-            c = 0
-        elif ch == "\n":
-            r, c = r + 1, 0
-            if r == len(rows):
-                rows.append([])
-        elif ch >= " ":
-            if c == cols:  # autowrap
-                r, c = r + 1, 0
-                if r == len(rows):
-                    rows.append([])
-            row = rows[r]
-            row.extend(" " * (c - len(row) + 1)) if len(row) <= c else None
-            row[c] = ch
-            c += 1
-        i += 1
-    return ["".join(row).rstrip() for row in rows]
-
-
 def _env() -> dict[str, str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("COLUMNS", None)
     return env
 
 
-def test_one_writer_on_a_pty() -> None:
+def test_one_writer_on_a_pty(screen: Callable[..., list[str]]) -> None:
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, COLS, 0, 0))
     proc = subprocess.Popen([sys.executable, "-c", CHILD], stdin=slave, stdout=slave,
@@ -115,7 +86,7 @@ def test_one_writer_on_a_pty() -> None:
     raw = b"".join(chunks).decode()
     assert rc == 0, raw[-2000:]
     assert raw.count("\x1b[K") > 200  # the live line really was drawn and redrawn
-    shown = [ln for ln in screen(raw) if ln]
+    shown = [ln for ln in screen(raw, COLS) if ln]
     assert [ln for ln in shown if "warning" in ln] == WARNINGS  # each whole, on its own line
     assert "ERROR aerolearn.link: error from another thread" in shown
     assert shown[-2].endswith("(cues off)") and shown[-1] == "DONE"
@@ -139,7 +110,8 @@ class TTY(io.StringIO):
         return True
 
 
-def test_logging_is_adopted_while_live_and_given_back() -> None:
+def test_logging_is_adopted_while_live_and_given_back(
+        screen: Callable[..., list[str]]) -> None:
     stream = TTY()
     root = logging.getLogger()
     h = logging.StreamHandler(stream)

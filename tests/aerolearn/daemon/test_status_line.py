@@ -10,6 +10,7 @@ import io
 import logging
 import math
 import re
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from aerolearn.daemon.status import LiveStatus, StatusView, render_status, uncer
 from aerolearn.gamepads.scripted import ScriptedGamepad
 from sitl.world.pad import PadConfig
 
+Screen = Callable[..., list[str]]
 START = StartPose(north_m=2.0, east_m=1.0, altitude_m=1.5, yaw_rad=0.3)
 
 
@@ -41,32 +43,8 @@ class TTY(io.StringIO):
         return True
 
 
-def screen(data: str) -> list[str]:
-    """What a (wide) terminal shows after ``data``: CR, erase-to-end, newline."""
-    rows, r, c = [[]], 0, 0  # type: ignore[var-annotated]
-    i = 0
-    while i < len(data):
-        if data.startswith("\x1b[K", i):
-            del rows[r][c:]
-            i += 3
-            continue
-        ch = data[i]
-        if ch == "\r":
-            c = 0
-        elif ch == "\n":
-            r, c = r + 1, 0
-            if r == len(rows):
-                rows.append([])
-        else:
-            row = rows[r]
-            row[c:c + 1] = [ch]
-            c += 1
-        i += 1
-    return ["".join(x) for x in rows]
-
-
 def test_status_line_shows_every_field_and_logs_go_above_it(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, screen: Screen) -> None:
     monkeypatch.setenv("COLUMNS", "250")  # the console cuts the line at the terminal's width
     cfg = load_settings("configs/sitl.toml")
     cfg = replace(cfg, run=replace(cfg.run, data_dir=str(tmp_path)),
@@ -195,7 +173,7 @@ print(type(after).__name__)
 """
 
 
-def test_last_resort_logging_goes_above_the_live_line_too() -> None:
+def test_last_resort_logging_goes_above_the_live_line_too(screen: Screen) -> None:
     """With no logging configured at all, Python's last-resort handler writes warnings to
     stderr: through the live line, unless the console adopted it as well."""
     import ast
