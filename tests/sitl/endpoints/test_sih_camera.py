@@ -272,6 +272,74 @@ async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_mod
            statistics.fmean(raw[0::3]))
 
 
+async def test_on_px4_sih_the_pad_velocity_estimate_tracks_a_towed_pad(
+        request: Any, run_vehicle: Any, run_link: Any, wait: Any, report: Any) -> None:
+    """What a ``command_frame = "pad"`` policy adds to its output, on real PX4 telemetry:
+    the daemon's own intake (its pad-velocity filter) fed by the MAVSDK link — PX4's EKF
+    velocity and heading, the camera's LANDING_TARGET frames — while PX4 holds a hover and
+    the pad is towed past at 0.25 m/s on a diagonal.
+
+    PX4 SIH's EKF velocity is off the truth here by up to ~0.5 m/s (the vehicle drifts
+    while PX4 reports a hover), and the estimate inherits that: it is the pad's velocity
+    *in PX4's velocity frame* (camera relative velocity + EKF velocity). That is the right
+    feed-forward, since PX4 tracks a setpoint in the same frame: the bias cancels in the
+    motion relative to the pad. So the assertion is on the relative velocity PX4 would have
+    to fly to move with the pad: estimate − EKF velocity against the truth's pad − vehicle
+    velocity, after the filter settles (3 s). The drift changes faster than the filter
+    follows (measured RMS 7–14 cm/s over five runs), so the bound is 20 cm/s and at most half
+    the error of assuming a static pad (estimate 0; measured 0.26–0.34 m/s)."""
+    from aerolearn.daemon.telemetry import Intake
+
+    try:
+        start_px4 = request.getfixturevalue("px4_sih")  # tests/conftest.py: real PX4 SIH
+    except pytest.FixtureLookupError:
+        pytest.skip("needs the px4_sih fixture (tests/conftest.py) that starts PX4 SIH")
+    sih = start_px4(COM_OBL_RC_ACT=4)
+    cam = PadCamera(PadCameraConfig(
+        truth_url=f"udpin:127.0.0.1:{sih.truth_port}",
+        target_url=f"udpout:127.0.0.1:{sih.offboard_port}", control_url="",
+        system_id=sih.sysid, seed=7))
+    link = MavsdkLink(MavsdkLinkConfig(url=sih.url, health_timeout_s=30.0,
+                                       takeoff_timeout_s=40.0, start_timeout_s=40.0),
+                      RealClock())
+    heading = math.radians(30.0)
+    rel_err: list[float] = []
+    abs_err: list[float] = []
+    static_err: list[float] = []
+    async with run_vehicle(cam), run_link(link):
+        await wait(lambda: cam.latest_truth() is not None, 10.0, "SIH truth")
+        await link.start_episode(StartPose(0.6, 0.3, 1.8, 0.4))
+        cam.begin(seed=7, pad=PadConfig(motion="line", speed_mps=0.25, heading_rad=heading,
+                                        start_ne_m=(-0.6, -0.3)))
+        intake = Intake()
+        t0 = cam.now()
+        try:
+            while cam.now() - t0 < 8.0:
+                await asyncio.sleep(0.02)
+                intake.update_vehicle(link.latest_vehicle())
+                intake.update_target(link.latest_target())
+                truth, v = cam.latest_truth(), intake.vehicle
+                if cam.now() - t0 < 3.0 or truth is None or v is None:
+                    continue
+                en, ee = intake.snapshot(link.clock.now()).pad_vel_ned_est_mps
+                pn, pe = truth.pad_vel_ned_mps[:2]
+                rel_err.append(math.hypot((en - v.vel_ned_mps[0]) - (pn - truth.vel_ned_mps[0]),
+                                          (ee - v.vel_ned_mps[1]) - (pe - truth.vel_ned_mps[1])))
+                abs_err.append(math.hypot(en - pn, ee - pe))
+                static_err.append(math.hypot(-v.vel_ned_mps[0] - (pn - truth.vel_ned_mps[0]),
+                                             -v.vel_ned_mps[1] - (pe - truth.vel_ned_mps[1])))
+        finally:
+            await link.end_episode()
+    assert len(rel_err) > 100 and all(math.isfinite(e) for e in rel_err)
+    rms = math.sqrt(statistics.fmean(e * e for e in rel_err))
+    report("pad velocity filter on PX4 SIH: relative-velocity RMS error, pad 0.25 m/s (m/s)",
+           rms)
+    report("pad velocity filter on PX4 SIH: vs the pad's true world velocity, RMS (m/s)",
+           math.sqrt(statistics.fmean(e * e for e in abs_err)))
+    static = math.sqrt(statistics.fmean(e * e for e in static_err))
+    report("pad velocity filter on PX4 SIH: a static-pad assumption's RMS error (m/s)", static)
+    assert rms < 0.2 and rms < 0.5 * static, (rms, static)
+
 class _Clock:
     def __init__(self) -> None:
         self.t = 100.0
