@@ -163,12 +163,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return int(endpoint_main(argv[1:]) or 0)
     if argv[:2] == ["experiment", "uncertainty"]:  # its own options: `... uncertainty --help`
-        from aerolearn.experiments.uncertainty_report import main as uncertainty_main
+        from aerolearn.experiments.uncertainty_cmd import main as uncertainty_main
 
         try:
             return uncertainty_main(argv[2:])
         except AerolearnError as exc:
             return print_error("aerolearn", exc)
+        except KeyboardInterrupt:
+            print("aerolearn: interrupted", file=sys.stderr)
+            return 130
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (0) or a one-line parse error (2)

@@ -15,6 +15,9 @@ module's session, packing and :func:`drain`): it receives the finished seed fold
 the object store once per seed) and returns the scenario's ``seed_XXX/NAME.json`` document, which
 the driver stores as it arrives, so the suite resumes per task.
 
+The uncertainty report (:mod:`aerolearn.experiments.uncertainty_ray`): one task per policy
+it flies (demo v1, the newest R.A.I.), each with the session's files as bytes.
+
 Threads: every worker gets OMP/MKL/OpenBLAS = 1 (the job's runtime_env) and one torch
 thread (the daemon pins it), as the serial run does; a task reserves one CPU.
 Ctrl-C cancels the tasks in flight (killing their workers) and shuts Ray down.
@@ -141,6 +144,14 @@ def check_address(address: str, timeout_s: float = 5.0) -> None:
                           f"{exc.strerror or exc or type(exc).__name__}") from None
 
 
+def check_flags(address: str | None) -> None:
+    """The checks of ``--ray`` / ``--ray-address`` that need no Ray start: Ray installed,
+    the address well formed and reachable (each a one-line ConfigError naming the flag)."""
+    import_ray("--ray-address" if address else "--ray")
+    if address:
+        check_address(address)
+
+
 def local_cpus() -> int:
     """CPUs this process may run on (its affinity), else the machine's count."""
     if hasattr(os, "sched_getaffinity"):
@@ -232,33 +243,31 @@ class RayEngine:
     @classmethod
     def checked(cls, address: str | None) -> RayEngine:
         """The engine, after the checks that need no Ray start (installed, reachable)."""
-        import_ray("--ray-address" if address else "--ray")
-        if address:
-            check_address(address)
+        check_flags(address)
         return cls(address)
 
     def __call__(self, cfg: AppConfig, out: Path, todo: list[int]) -> list[SeedSummary]:
         return run_seeds_on_ray(cfg, out, todo, self.address)
 
 
-def _result(ray: ModuleType, ref: Any, seed: int) -> Any:
+def _result(ray: ModuleType, ref: Any, label: str) -> Any:
     """A finished task's payload; its own exception re-raised, Ray's (a worker that died,
-    a lost object) as one line naming the seed."""
+    a lost object) as one line naming the task (``label``: "seed 3", …)."""
     try:
         pay = ray.get(ref)
     except ray.exceptions.RayTaskError as exc:
         raise _cause(exc) from None
     except ray.exceptions.RayError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise AerolearnError(f"seed {seed}: the Ray task failed: {first}") from None
+        raise AerolearnError(f"{label}: the Ray task failed: {first}") from None
     return pay
 
 
 def drain(ray: ModuleType, pending: dict[Any, tuple[int, str]], cpus: int,
           stream: TextIO) -> Iterator[Any]:
-    """Yield each task's payload as it finishes (``pending``: ref → (seed, label)), with a
-    progress line per task; whatever is still pending when this stops (Ctrl-C, a failed
-    task, the caller done) is cancelled, its worker killed."""
+    """Yield each task's payload (with ``host`` and ``task_s``) as it finishes (``pending``:
+    ref → (id, label)), with a progress line per task; whatever is still pending when this
+    stops (Ctrl-C, a failed task, the caller done) is cancelled, its worker killed."""
     progress = TaskProgress(len(pending), cpus, stream)
     stream.write(progress.line("  started") + "\n")
     try:
@@ -266,8 +275,8 @@ def drain(ray: ModuleType, pending: dict[Any, tuple[int, str]], cpus: int,
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
             progress.tick()
             for ref in ready:
-                seed, label = pending.pop(ref)
-                pay = _result(ray, ref, seed)
+                _, label = pending.pop(ref)
+                pay = _result(ray, ref, label)
                 progress.finished(pay.task_s, f"  {label} on {pay.host} ({pay.task_s:.1f} s)")
                 yield pay
     finally:

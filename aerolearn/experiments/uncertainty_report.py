@@ -131,42 +131,75 @@ def _thresholds(session: Session, v1: Checkpoint, cfg: AppConfig, rc: ReportConf
             for k, p in preds.items()}
 
 
-def run_report(data_dir: Path, cfg: AppConfig, rc: ReportConfig,
-               log: bool = True) -> list[Scored]:
-    """Fly, score and return every (policy, predictor) pair (see the module docstring)."""
+def roles(session: Session) -> list[tuple[str, Checkpoint]]:
+    """The policies the report flies: v1 and, if there is a later one, the newest."""
+    v1, newest = session.versions[0], session.versions[-1]
+    out = [(f"demo v{v1.version}", v1)]
+    if newest.version != v1.version:
+        out.append((f"R.A.I. v{newest.version}", newest))
+    return out
+
+
+@dataclass(frozen=True)
+class RoleScores:
+    """One role's scores, the cue thresholds not yet applied (plain data: it pickles)."""
+
+    policy: str
+    rollouts: Rollouts
+    u: dict[str, np.ndarray]  # predictor -> per scored tick
+    heldout: dict[str, CueThresholds | None]
+    thresholds: dict[str, CueThresholds] | None  # v1's role: every predictor's; else None
+
+
+def score_role(session: Session, index: int, cfg: AppConfig, rc: ReportConfig,
+               cache: dict[int, Scorer], log: bool = True,
+               t0: float | None = None) -> RoleScores:
+    """Fly role ``index`` of :func:`roles` and score it with every predictor; v1's role
+    also calibrates the cue thresholds (v1's ensemble is trained once, into ``cache``)."""
     from sitl.sim import SimConfig
     from sitl.world.starts import ring_starts
 
-    session = load_session(data_dir, cfg)
+    t0 = time.perf_counter() if t0 is None else t0
+    name, ck = roles(session)[index]
+    thresholds = _thresholds(session, ck, cfg, rc, cache) if index == 0 else None
     sim = getattr(cfg.link, "sim", None) or SimConfig()
     if rc.max_episode_s > 0:
         sim = replace(sim, max_episode_s=rc.max_episode_s)
-    v1, newest = session.versions[0], session.versions[-1]
-    roles = {f"demo v{v1.version}": v1}
-    if newest.version != v1.version:
-        roles[f"R.A.I. v{newest.version}"] = newest
+
+    def fly(st: list[StartPose]) -> Rollouts:
+        return fly_scored(ck.model, ck, sim, st, seed=rc.seed, envelope=cfg.envelope,
+                          pilot=cfg.pilot, tick_hz=cfg.run.tick_hz, every=rc.every)
+
+    ro = fly(ring_starts(rc.seed, rc.n))
+    cal = fly(ring_starts(rc.seed + 1000, rc.cal_n)) if rc.cal_n >= 2 else None
+    if log:
+        print(f"  {name}: {len(ro.bad)} episodes, {int(ro.bad.sum())} bad, "
+              f"{len(ro.x)} scored ticks ({time.perf_counter() - t0:.0f} s)", flush=True)
+    u: dict[str, np.ndarray] = {}
+    heldout: dict[str, CueThresholds | None] = {}
+    for pname, scorer in _predictors(session, ck, cfg, rc, cache).items():
+        heldout[pname] = None if cal is None else _heldout(scorer, cal, cfg, rc.ignore_before_s)
+        u[pname] = scorer(ro.x, ro.episode)
+    if log:
+        print(f"  {name}: scored ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return RoleScores(name, ro, u, heldout, thresholds)
+
+
+def assemble(parts: list[RoleScores]) -> list[Scored]:
+    """Every (policy, predictor) pair in role order, at v1's cue thresholds."""
+    (thresholds,) = [p.thresholds for p in parts if p.thresholds is not None]
+    return [Scored(p.policy, k, p.rollouts, p.u[k], thresholds[k], p.heldout[k])
+            for p in parts for k in p.u]
+
+
+def run_report(data_dir: Path, cfg: AppConfig, rc: ReportConfig,
+               log: bool = True) -> list[Scored]:
+    """Fly, score and return every (policy, predictor) pair (see the module docstring)."""
+    session = load_session(data_dir, cfg)
     cache: dict[int, Scorer] = {}
     t0 = time.perf_counter()
-    thresholds = _thresholds(session, v1, cfg, rc, cache)
-    starts = ring_starts(rc.seed, rc.n)
-    cal_starts = ring_starts(rc.seed + 1000, rc.cal_n) if rc.cal_n >= 2 else []
-    out: list[Scored] = []
-    for name, ck in roles.items():
-        def fly(st: list[StartPose], ck: Checkpoint = ck) -> Rollouts:
-            return fly_scored(ck.model, ck, sim, st, seed=rc.seed, envelope=cfg.envelope,
-                              pilot=cfg.pilot, tick_hz=cfg.run.tick_hz, every=rc.every)
-
-        ro, cal = fly(starts), fly(cal_starts) if cal_starts else None
-        if log:
-            print(f"  {name}: {len(ro.bad)} episodes, {int(ro.bad.sum())} bad, "
-                  f"{len(ro.x)} scored ticks ({time.perf_counter() - t0:.0f} s)", flush=True)
-        for pname, scorer in _predictors(session, ck, cfg, rc, cache).items():
-            ho = None if cal is None else _heldout(scorer, cal, cfg, rc.ignore_before_s)
-            out.append(Scored(name, pname, ro, scorer(ro.x, ro.episode), thresholds[pname],
-                              ho))
-        if log:
-            print(f"  {name}: scored ({time.perf_counter() - t0:.0f} s)", flush=True)
-    return out
+    return assemble([score_role(session, i, cfg, rc, cache, log, t0)
+                     for i in range(len(roles(session)))])
 
 
 def _heldout(scorer: Scorer, cal: Rollouts, cfg: AppConfig, skip_s: float) -> CueThresholds:
@@ -318,63 +351,3 @@ def _markdown(rows: list[dict[str, float | str | int]], rc: ReportConfig, source
             lines.append(f"- {pol}: **{best['predictor']}** ({float(best['auroc_mean']):.2f})")
     lines += ["", "![ROC curves](roc.png)", ""]
     return "\n".join(lines)
-
-
-def main(argv: list[str]) -> int:
-    """``aerolearn experiment uncertainty [options]`` (its own parser, as ``aerolearn sitl``)."""
-    from aerolearn.core.argparsing import Parser, float_in, int_in
-
-    p = Parser(prog="aerolearn experiment uncertainty", description=__doc__)
-    p.add_argument("--data-dir", required=True,
-                   help="a finished session's folder (dataset/ and policies/)")
-    p.add_argument("--out", default="runs/uncertainty", help="output folder (default: %(default)s)")
-    p.add_argument("--config", default="configs/sitl.toml",
-                   help="the session's configuration (default: %(default)s)")
-    p.add_argument("--n", type=int_in(2, 1_000_000), default=300,
-                   help="starts per policy (default: %(default)s)")
-    p.add_argument("--seed", type=int_in(0), default=1,
-                   help="seed of the starts (default: %(default)s)")
-    p.add_argument("--every", type=int_in(1, 1000), default=5,
-                   help="score every k-th tick (default: %(default)s)")
-    p.add_argument("--samples", type=int_in(2, 100_000), default=1000,
-                   help="MC-dropout passes T (default: %(default)s)")
-    p.add_argument("--members", type=int_in(2, 100), default=5,
-                   help="ensemble members (default: %(default)s)")
-    p.add_argument("--ensemble-epochs", type=int_in(0, 100_000), default=0,
-                   help="epochs per training of each member, 0: the session's "
-                        "(default: %(default)s)")
-    p.add_argument("--ignore-before", type=float_in(0.0, 60.0), default=2.0,
-                   help="seconds of start transient the _late cue rates ignore "
-                        "(default: %(default)s)")
-    p.add_argument("--cal-n", type=int_in(0, 1_000_000), default=100,
-                   help="held-out calibration flights per policy, 0: none (default: %(default)s)")
-    p.add_argument("--max-episode-s", type=float_in(0.0, 600.0), default=0.0,
-                   help="episode time limit, 0: the config's (default: %(default)s)")
-    try:
-        args = p.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return run_command(args.data_dir, args.out, args.config, ReportConfig(
-        n=args.n, seed=args.seed, every=args.every, samples=args.samples,
-        members=args.members, ensemble_epochs=args.ensemble_epochs,
-        ignore_before_s=args.ignore_before, max_episode_s=args.max_episode_s,
-        cal_n=args.cal_n))
-
-
-def run_command(data_dir: str, out: str, config: str, rc: ReportConfig) -> int:
-    from aerolearn.core.config import check_writable_dir
-    from aerolearn.core.errors import AerolearnError
-    from aerolearn.daemon.settings import load_settings
-
-    root = Path(data_dir)
-    if not (root / "dataset").is_dir() or not (root / "policies").is_dir():
-        raise AerolearnError(f"--data-dir {data_dir}: needs dataset/ and policies/ "
-                             "(a folder `aerolearn run --data-dir` wrote)")
-    check_writable_dir("--out", Path(out))
-    cfg = load_settings(config, key="--config")
-    t0 = time.perf_counter()
-    print(f"aerolearn experiment uncertainty: {data_dir}, {rc.n} starts per policy", flush=True)
-    rows = write_report(run_report(root, cfg, rc), Path(out), cfg, rc, data_dir)
-    print((Path(out) / "report.md").read_text())
-    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s; outputs in {out}")
-    return 0

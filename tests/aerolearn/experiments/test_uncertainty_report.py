@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import asyncio
 import csv
 import math
-from dataclasses import replace
 from itertools import product
 from pathlib import Path
 
@@ -14,11 +12,8 @@ import pytest
 from scipy.stats import spearmanr
 
 from aerolearn.cli import main
-from aerolearn.commands import run_session
 from aerolearn.cues.levels import CueDebounce, CueThresholds
-from aerolearn.daemon.settings import load_settings
 from aerolearn.experiments.evaluate import ScalarFleet
-from aerolearn.experiments.experiment import quick_config
 from aerolearn.experiments.uncertainty_data import _view
 from aerolearn.experiments.uncertainty_metrics import (
     auroc,
@@ -124,19 +119,10 @@ def test_demonstrators_view_is_the_pilots_noiseless_perception() -> None:
             assert getattr(got, k) == pytest.approx(getattr(ref, k), abs=1e-9), k
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("uncert") / "session"
-    cfg = quick_config(load_settings("configs/sitl.toml"))
-    cfg = replace(cfg, run=replace(cfg.run, data_dir=str(root)),
-                  session=replace(cfg.session, rollouts=1))
-    assert asyncio.run(run_session(cfg)) == 0
-    return root
-
-
-def test_report_end_to_end(session: Path, tmp_path: Path) -> None:
+def test_report_end_to_end(uncertainty_session: Path, tmp_path: Path) -> None:
     out = tmp_path / "report"
-    code = main(["experiment", "uncertainty", "--data-dir", str(session), "--out", str(out),
+    code = main(["experiment", "uncertainty", "--data-dir", str(uncertainty_session),
+                 "--out", str(out),
                  "--n", "6", "--samples", "20", "--every", "10", "--members", "2",
                  "--ensemble-epochs", "1", "--max-episode-s", "8",
                  "--cal-n", "3"])
