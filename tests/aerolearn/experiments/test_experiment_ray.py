@@ -260,8 +260,9 @@ def _interrupt_while_running(proc: subprocess.Popen[str]) -> tuple[int, str]:
 
 def test_the_scenario_suite_on_ray_gives_the_serial_documents(
         runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The smoke suite over the two finished seeds: one Ray task per (seed, scenario), the
-    documents equal to the serial ones but for their wall time; then resuming flies nothing."""
+    """The smoke suite over a finished seed: one Ray task per (seed, scenario), the
+    documents equal to the serial ones but for their wall time; then resuming flies nothing.
+    (One seed: the paper protocol above covers the seed dimension on Ray.)"""
     import shutil
 
     from aerolearn.experiments.scenario_run import run_scenarios
@@ -272,7 +273,7 @@ def test_the_scenario_suite_on_ray_gives_the_serial_documents(
     serial, on_ray = tmp_path / "serial", tmp_path / "ray"
     for dst in (serial, on_ray):
         shutil.copytree(runs[0], dst)
-    run_scenarios(cfg, serial, 2, suite)
+    run_scenarios(cfg, serial, 1, suite)
     err = io.StringIO()
     from aerolearn.experiments import scenario_run
 
@@ -285,12 +286,12 @@ def test_the_scenario_suite_on_ray_gives_the_serial_documents(
         return real(cfg_, out, jobs, suite_, address, stream=err)
 
     monkeypatch.setattr(scenario_run, "run_scenarios_on_ray", spy)
-    run_scenarios(cfg, on_ray, 2, suite, use_ray=True)
-    run_scenarios(cfg, on_ray, 2, suite, use_ray=True)  # all stored: no task
+    run_scenarios(cfg, on_ray, 1, suite, use_ray=True)
+    run_scenarios(cfg, on_ray, 1, suite, use_ray=True)  # all stored: no task
     names = [sc.name for sc in suite.scenarios]
-    assert calls == [[(s, n) for s in range(2) for n in names], []]
-    assert "4/4 tasks" in err.getvalue()
-    for s in range(2):
+    assert calls == [[(0, n) for n in names], []]
+    assert f"{len(names)}/{len(names)} tasks" in err.getvalue()
+    for s in range(1):
         for n in names:
             a, b = (json.loads((root / "scenarios" / f"seed_{s:03d}" / f"{n}.json").read_text())
                     for root in (serial, on_ray))

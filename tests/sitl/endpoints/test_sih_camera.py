@@ -211,15 +211,20 @@ async def test_local_ned_frames_reach_a_target_source(
 
 # -- the component against real PX4 SIH -----------------------------------------------------
 
-async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_model(
+async def test_on_px4_sih_the_cameras_pad_and_the_pad_velocity_match_the_truth(
         request: Any, run_vehicle: Any, run_link: Any, wait: Any, report: Any) -> None:
-    """Real PX4 (SIH): take off, fly to a start, hover; every LANDING_TARGET the MAVSDK
-    link turns into a pad estimate is compared with SIH's truth at the frame's capture
-    time (reception − the camera's latency), in units of the camera model's σ. The link
-    levels the body-frame vector with PX4's roll/pitch estimate, which is off SIH's by
-    about a degree (≈ 4 cm at 2 m: reported, not asserted); the assertion takes that
-    levelling back and redoes it with the truth attitude, so it checks the camera and
-    the wire, not PX4's EKF."""
+    """Real PX4 (SIH), one flight (a PX4 start and take-off cost ~30 s): take off, fly to a
+    start, hover; then the pad is towed past.
+
+    1. Every LANDING_TARGET the MAVSDK link turns into a pad estimate is compared with
+       SIH's truth at the frame's capture time (reception − the camera's latency), in
+       units of the camera model's σ. The link levels the body-frame vector with PX4's
+       roll/pitch estimate, which is off SIH's by about a degree (≈ 4 cm at 2 m: reported,
+       not asserted); the assertion takes that levelling back and redoes it with the truth
+       attitude, so it checks the camera and the wire, not PX4's EKF.
+    2. What a ``command_frame = "pad"`` policy adds to its output: the daemon's own intake
+       (its pad-velocity filter) on PX4's EKF velocity and heading and the camera's frames,
+       the pad towed at 0.25 m/s on a diagonal (:func:`_towed_pad_errors`)."""
     try:
         start_px4 = request.getfixturevalue("px4_sih")  # tests/conftest.py: real PX4 SIH
     except pytest.FixtureLookupError:
@@ -232,33 +237,12 @@ async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_mod
     link = MavsdkLink(MavsdkLinkConfig(url=sih.url, health_timeout_s=30.0,
                                        takeoff_timeout_s=40.0, start_timeout_s=40.0),
                       RealClock())
-    history: list[tuple[float, Any]] = []
-    residuals: list[float] = []
-    raw: list[float] = []
-    lat = cam.cfg.sensors.target_latency_s
     async with run_vehicle(cam), run_link(link):
         await wait(lambda: cam.latest_truth() is not None, 10.0, "SIH truth")
-        await link.start_episode(StartPose(0.9, -0.6, 2.0, 0.6))
-        seen = link.latest_target()
+        await link.start_episode(StartPose(0.6, 0.3, 1.8, 0.4))
         try:
-            async with asyncio.timeout(60.0):
-                while len(residuals) < 3 * 80:
-                    await asyncio.sleep(0.005)
-                    now, truth = cam.now(), cam.latest_truth()
-                    assert truth is not None
-                    history.append((now, truth))
-                    tgt = link.latest_target()
-                    if tgt is None or tgt is seen or history[0][0] > now - lat - 0.01:
-                        continue
-                    seen = tgt
-                    t_cap = now - lat - 0.003  # polling: on average half a 5 ms period late
-                    ref = min(history, key=lambda h: abs(h[0] - t_cap))[1]
-                    roll, pitch, _ = euler_from_quat(ref.quat_wxyz)
-                    body = heading_to_body_frd(tgt.pad_rel_heading_m, *link.tel.att[:2])
-                    levelled = body_frd_to_heading(body, roll, pitch)
-                    residuals += normalised(levelled, ref.pad_rel_heading_m, cam.cfg.sensors)
-                    raw += normalised(tgt.pad_rel_heading_m, ref.pad_rel_heading_m,
-                                      cam.cfg.sensors)
+            residuals, raw = await _static_pad_residuals(cam, link)
+            rel_err, abs_err, static_err = await _towed_pad_errors(cam, link)
         finally:
             await link.end_episode()
     rms = math.sqrt(statistics.fmean(r * r for r in residuals))
@@ -270,75 +254,82 @@ async def test_on_px4_sih_the_link_receives_the_cameras_pad_within_the_noise_mod
            math.sqrt(statistics.fmean(r * r for r in raw)))
     report("pad camera on PX4 SIH: forward bias from PX4's pitch / sigma",
            statistics.fmean(raw[0::3]))
+    assert len(rel_err) > 100 and all(math.isfinite(e) for e in rel_err)
+    rel, static = (math.sqrt(statistics.fmean(e * e for e in errs))
+                   for errs in (rel_err, static_err))
+    report("pad velocity filter on PX4 SIH: relative-velocity RMS error, pad 0.25 m/s (m/s)",
+           rel)
+    report("pad velocity filter on PX4 SIH: vs the pad's true world velocity, RMS (m/s)",
+           math.sqrt(statistics.fmean(e * e for e in abs_err)))
+    report("pad velocity filter on PX4 SIH: a static-pad assumption's RMS error (m/s)", static)
+    assert rel < 0.2 and rel < 0.75 * static, (rel, static)
 
 
-async def test_on_px4_sih_the_pad_velocity_estimate_tracks_a_towed_pad(
-        request: Any, run_vehicle: Any, run_link: Any, wait: Any, report: Any) -> None:
-    """What a ``command_frame = "pad"`` policy adds to its output, on real PX4 telemetry:
-    the daemon's own intake (its pad-velocity filter) fed by the MAVSDK link — PX4's EKF
-    velocity and heading, the camera's LANDING_TARGET frames — while PX4 holds a hover and
-    the pad is towed past at 0.25 m/s on a diagonal.
+async def _static_pad_residuals(cam: PadCamera, link: MavsdkLink
+                                ) -> tuple[list[float], list[float]]:
+    """80 frames on the static pad: residuals levelled with the truth attitude, and raw."""
+    history: list[tuple[float, Any]] = []
+    residuals: list[float] = []
+    raw: list[float] = []
+    lat = cam.cfg.sensors.target_latency_s
+    seen = link.latest_target()
+    async with asyncio.timeout(60.0):
+        while len(residuals) < 3 * 80:
+            await asyncio.sleep(0.005)
+            now, truth = cam.now(), cam.latest_truth()
+            assert truth is not None
+            history.append((now, truth))
+            tgt = link.latest_target()
+            if tgt is None or tgt is seen or history[0][0] > now - lat - 0.01:
+                continue
+            seen = tgt
+            t_cap = now - lat - 0.003  # polling: on average half a 5 ms period late
+            ref = min(history, key=lambda h: abs(h[0] - t_cap))[1]
+            roll, pitch, _ = euler_from_quat(ref.quat_wxyz)
+            body = heading_to_body_frd(tgt.pad_rel_heading_m, *link.tel.att[:2])
+            levelled = body_frd_to_heading(body, roll, pitch)
+            residuals += normalised(levelled, ref.pad_rel_heading_m, cam.cfg.sensors)
+            raw += normalised(tgt.pad_rel_heading_m, ref.pad_rel_heading_m, cam.cfg.sensors)
+    return residuals, raw
+
+
+async def _towed_pad_errors(cam: PadCamera, link: MavsdkLink
+                            ) -> tuple[list[float], list[float], list[float]]:
+    """The pad towed past at 0.25 m/s for 8 s; per tick after the filter settles (3 s):
+    the error of the relative velocity (estimate − EKF velocity against the truth's pad −
+    vehicle velocity), of the estimate against the pad's true velocity, and of assuming a
+    static pad (estimate 0).
 
     PX4 SIH's EKF velocity is off the truth here by up to ~0.5 m/s (the vehicle drifts
     while PX4 reports a hover), and the estimate inherits that: it is the pad's velocity
     *in PX4's velocity frame* (camera relative velocity + EKF velocity). That is the right
     feed-forward, since PX4 tracks a setpoint in the same frame: the bias cancels in the
-    motion relative to the pad. So the assertion is on the relative velocity PX4 would have
-    to fly to move with the pad: estimate − EKF velocity against the truth's pad − vehicle
-    velocity, after the filter settles (3 s). The drift changes faster than the filter
-    follows (measured RMS 7–14 cm/s over five runs), so the bound is 20 cm/s and at most 3/4 of
-    the error of assuming a static pad (estimate 0; measured 0.26–0.34 m/s)."""
+    motion relative to the pad, which is what the first error measures. The drift changes
+    faster than the filter follows (measured RMS 7–14 cm/s over six runs), so the bound is
+    20 cm/s and at most 3/4 of the static assumption's (measured 0.26–0.34 m/s)."""
     from aerolearn.daemon.telemetry import Intake
 
-    try:
-        start_px4 = request.getfixturevalue("px4_sih")  # tests/conftest.py: real PX4 SIH
-    except pytest.FixtureLookupError:
-        pytest.skip("needs the px4_sih fixture (tests/conftest.py) that starts PX4 SIH")
-    sih = start_px4(COM_OBL_RC_ACT=4)
-    cam = PadCamera(PadCameraConfig(
-        truth_url=f"udpin:127.0.0.1:{sih.truth_port}",
-        target_url=f"udpout:127.0.0.1:{sih.offboard_port}", control_url="",
-        system_id=sih.sysid, seed=7))
-    link = MavsdkLink(MavsdkLinkConfig(url=sih.url, health_timeout_s=30.0,
-                                       takeoff_timeout_s=40.0, start_timeout_s=40.0),
-                      RealClock())
-    heading = math.radians(30.0)
+    cam.begin(seed=7, pad=PadConfig(motion="line", speed_mps=0.25, heading_rad=math.radians(30),
+                                    start_ne_m=(-0.6, -0.3)))
+    intake = Intake()
     rel_err: list[float] = []
     abs_err: list[float] = []
     static_err: list[float] = []
-    async with run_vehicle(cam), run_link(link):
-        await wait(lambda: cam.latest_truth() is not None, 10.0, "SIH truth")
-        await link.start_episode(StartPose(0.6, 0.3, 1.8, 0.4))
-        cam.begin(seed=7, pad=PadConfig(motion="line", speed_mps=0.25, heading_rad=heading,
-                                        start_ne_m=(-0.6, -0.3)))
-        intake = Intake()
-        t0 = cam.now()
-        try:
-            while cam.now() - t0 < 8.0:
-                await asyncio.sleep(0.02)
-                intake.update_vehicle(link.latest_vehicle())
-                intake.update_target(link.latest_target())
-                truth, v = cam.latest_truth(), intake.vehicle
-                if cam.now() - t0 < 3.0 or truth is None or v is None:
-                    continue
-                en, ee = intake.snapshot(link.clock.now()).pad_vel_ned_est_mps
-                pn, pe = truth.pad_vel_ned_mps[:2]
-                rel_err.append(math.hypot((en - v.vel_ned_mps[0]) - (pn - truth.vel_ned_mps[0]),
-                                          (ee - v.vel_ned_mps[1]) - (pe - truth.vel_ned_mps[1])))
-                abs_err.append(math.hypot(en - pn, ee - pe))
-                static_err.append(math.hypot(-v.vel_ned_mps[0] - (pn - truth.vel_ned_mps[0]),
-                                             -v.vel_ned_mps[1] - (pe - truth.vel_ned_mps[1])))
-        finally:
-            await link.end_episode()
-    assert len(rel_err) > 100 and all(math.isfinite(e) for e in rel_err)
-    rms = math.sqrt(statistics.fmean(e * e for e in rel_err))
-    report("pad velocity filter on PX4 SIH: relative-velocity RMS error, pad 0.25 m/s (m/s)",
-           rms)
-    report("pad velocity filter on PX4 SIH: vs the pad's true world velocity, RMS (m/s)",
-           math.sqrt(statistics.fmean(e * e for e in abs_err)))
-    static = math.sqrt(statistics.fmean(e * e for e in static_err))
-    report("pad velocity filter on PX4 SIH: a static-pad assumption's RMS error (m/s)", static)
-    assert rms < 0.2 and rms < 0.75 * static, (rms, static)
+    t0 = cam.now()
+    while cam.now() - t0 < 8.0:
+        await asyncio.sleep(0.02)
+        intake.update_vehicle(link.latest_vehicle())
+        intake.update_target(link.latest_target())
+        truth, v = cam.latest_truth(), intake.vehicle
+        if cam.now() - t0 < 3.0 or truth is None or v is None:
+            continue
+        en, ee = intake.snapshot(link.clock.now()).pad_vel_ned_est_mps
+        pn, pe = truth.pad_vel_ned_mps[:2]
+        rn, re_ = pn - truth.vel_ned_mps[0], pe - truth.vel_ned_mps[1]  # true relative
+        rel_err.append(math.hypot(en - v.vel_ned_mps[0] - rn, ee - v.vel_ned_mps[1] - re_))
+        abs_err.append(math.hypot(en - pn, ee - pe))
+        static_err.append(math.hypot(-v.vel_ned_mps[0] - rn, -v.vel_ned_mps[1] - re_))
+    return rel_err, abs_err, static_err
 
 class _Clock:
     def __init__(self) -> None:
