@@ -171,6 +171,7 @@ class StartPose:
 
 NAN4: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
 NAN3: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+NAN2: tuple[float, float] = (math.nan, math.nan)
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,7 +213,7 @@ class Sample:
     # The pad's estimated world velocity in the heading frame (forward, right): the
     # pad-velocity filter's estimate at this tick, what a ``command_frame = "pad"`` policy
     # adds to its output (format 3; NaN before a fix, or not recorded).
-    pad_vel_heading_est_mps: tuple[float, float] = (math.nan, math.nan)
+    pad_vel_heading_est_mps: tuple[float, float] = NAN2
 
     @property
     def is_human(self) -> bool:

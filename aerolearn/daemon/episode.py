@@ -12,6 +12,7 @@ from typing import Any
 
 from aerolearn.control import ControlInput
 from aerolearn.core.types import (
+    NAN2,
     NAN3,
     NAN4,
     CueState,
@@ -32,7 +33,6 @@ from aerolearn.daemon.telemetry import Snapshot
 from aerolearn.data.recorder import EpisodeMeta
 from aerolearn.data.why import reasons_text
 from aerolearn.learning.features import (
-    NAN2,
     FeatureSpec,
     frame_offset,
     pad_velocity_heading,

@@ -27,7 +27,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from aerolearn.core.config import check_positive, check_range
-from aerolearn.learning.features import NAN2
+from aerolearn.core.types import NAN2
 
 
 @dataclass(frozen=True, slots=True)

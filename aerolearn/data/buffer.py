@@ -133,6 +133,15 @@ class SampleColumns:
     def state_dim(self) -> int:
         return int(self.state.shape[1])
 
+    def human_targets(self, pad_frame: bool = False) -> np.ndarray:
+        """What the trainer regresses on: the human action, or with ``pad_frame`` (``[features]
+        command_frame = "pad"``) its forward and right minus the recorded pad velocity
+        estimate (NaN where there was none); a new array."""
+        y = np.array(self.human_action)
+        if pad_frame:
+            y[:, :PAD_VEL_DIM] -= self.pad_vel_heading_est_mps
+        return y
+
     def take(self, rows: slice | np.ndarray) -> SampleColumns:
         """The selected rows (slice, index array or boolean mask), as copies."""
         return SampleColumns(**{f: np.array(getattr(self, f)[rows]) for f in _SPECS})
@@ -416,10 +425,7 @@ class ReplayBuffer:
             kept = self._kept(chunk, n)
             if kept is not None:
                 mask &= kept
-            x, y = chunk.state[:n][mask], chunk.human_action[:n][mask]
-            if pad_frame:
-                y = y.copy()
-                y[:, :PAD_VEL_DIM] -= chunk.pad_vel_heading_est_mps[:n][mask]
+            x, y = chunk.state[:n][mask], chunk.human_targets(pad_frame)[:n][mask]
             ok = np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
             xs.append(x[ok])
             ys.append(y[ok])

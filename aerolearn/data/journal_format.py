@@ -33,9 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from aerolearn.core.errors import JournalError
-from aerolearn.core.types import EpisodeKind, HoldReason, Sample, Source
-
-NAN2 = (float("nan"), float("nan"))
+from aerolearn.core.types import NAN2, EpisodeKind, HoldReason, Sample, Source
 
 FORMAT_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)

@@ -184,7 +184,7 @@ def policy_actor(model: Model, spec: FeatureSpec,
 
     def act(obs: Observations, dt_s: float) -> Arr:
         out = np.asarray(forward(policy_inputs(obs, spec)), dtype=np.float64)
-        return out + command_offsets(obs, spec) if spec.pad_frame else out
+        return out + command_offsets(obs, spec)
 
     return act
 

@@ -85,9 +85,7 @@ def human_samples(buffer: ReplayBuffer, pad_frame: bool = False
     xs, ys, eps, demo = [], [], [], []
     for span in buffer.episodes():
         c = buffer.episode_arrays(span.episode_index)
-        y = c.human_action.astype(np.float64)
-        if pad_frame:
-            y[:, :2] -= c.pad_vel_heading_est_mps
+        y = c.human_targets(pad_frame).astype(np.float64)
         m = (c.source == Source.HUMAN) & np.isfinite(c.state).all(1) & np.isfinite(y).all(1)
         xs.append(c.state[m].astype(np.float64))
         ys.append(y[m])

@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aerolearn.core.config import check_choice
+from aerolearn.core.types import NAN2, NAN3
 
 YawEncoding = Literal["sincos", "raw", "none"]
 VelocityFeatures = Literal["none", "vehicle", "pad_relative", "both"]
@@ -72,8 +73,6 @@ CommandFrame = Literal["vehicle", "pad"]
 COMMAND_FRAMES: tuple[str, ...] = ("vehicle", "pad")
 VEHICLE_VELOCITY_NAMES = ("vel_forward_mps", "vel_right_mps", "vel_down_mps")
 PAD_VELOCITY_NAMES = ("pad_rel_vel_forward_mps", "pad_rel_vel_right_mps")
-NAN2: tuple[float, float] = (math.nan, math.nan)
-NAN3: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 Arr = NDArray[np.float64]
 
 OUTPUT_NAMES: tuple[str, str, str, str] = ("forward_mps", "right_mps", "down_mps", "yaw_rate_rad_s")

@@ -16,47 +16,33 @@ pad-velocity estimate near the pad's true 0.25 m/s late in each flight.
 
 from __future__ import annotations
 
-import asyncio
-from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from aerolearn.core.types import EpisodeKind, Source
-from aerolearn.daemon.app import open_daemon
-from aerolearn.daemon.settings import load_settings
 from aerolearn.data.dataset import load_dataset
-from aerolearn.experiments.session import Phase, PhaseResult, run_phases
+from aerolearn.experiments.session import Phase
 from aerolearn.learning.features import FeatureSpec
 from sitl.world.pad import PadConfig
-from sitl.world.starts import paper_starts
+from sitl.world.starts import StartSets
 
 MOVING = PadConfig(motion="line", speed_mps=0.25)
 
 
-async def _session(root: Path, spec: FeatureSpec) -> list[PhaseResult]:
-    cfg = load_settings("configs/sitl.toml")
-    cfg = replace(cfg, features=spec, run=replace(cfg.run, data_dir=str(root), seed=0),
-                  trainer=replace(cfg.trainer, seed=0),
-                  policy=replace(cfg.policy, mc_samples=100),
-                  session=replace(cfg.session, live_status=False),
-                  link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=30.0)))
-    starts = paper_starts(seed=cfg.session.starts_seed)
-    phases = [
+def _phases(starts: StartSets) -> list[Phase]:
+    return [
         Phase("demo", EpisodeKind.DEMONSTRATION, tuple(starts.demos), "demonstrate",
               controller="human", train_epochs=30),
         Phase("roll", EpisodeKind.AUTONOMOUS, tuple(starts.rollouts[:4]), "off", pad=MOVING),
     ]
-    async with open_daemon(cfg) as d:
-        results = await d.run(lambda dd: run_phases(dd, phases, seed=0))
-    assert results is not None
-    return results
 
 
 def test_pad_frame_commands_land_a_static_trained_policy_on_the_moving_pad(
-        tmp_path: Path) -> None:
-    vehicle = asyncio.run(_session(tmp_path / "vehicle", FeatureSpec()))
-    pad = asyncio.run(_session(tmp_path / "pad", FeatureSpec(command_frame="pad")))
+        tmp_path: Path, lockstep_phases: Any) -> None:
+    vehicle = lockstep_phases(tmp_path / "vehicle", FeatureSpec(), _phases)
+    pad = lockstep_phases(tmp_path / "pad", FeatureSpec(command_frame="pad"), _phases)
     r_vehicle = [e.outcome.r_m for e in vehicle[1].episodes if e.outcome is not None]
     r_pad = [e.outcome.r_m for e in pad[1].episodes if e.outcome is not None]
     on_pad = [e.outcome.on_pad for e in pad[1].episodes if e.outcome is not None]

@@ -13,41 +13,27 @@ comparison on seed 0 with one start's slack.
 
 from __future__ import annotations
 
-import asyncio
-from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from aerolearn.core.types import EpisodeKind, Source
-from aerolearn.daemon.app import open_daemon
-from aerolearn.daemon.settings import load_settings
 from aerolearn.data.dataset import load_dataset
-from aerolearn.experiments.session import Phase, PhaseResult, run_phases
+from aerolearn.experiments.session import Phase
 from aerolearn.learning.features import FeatureSpec
 from sitl.world.pad import PadConfig
-from sitl.world.starts import paper_starts
+from sitl.world.starts import StartSets
 
 MOVING = PadConfig(motion="line", speed_mps=0.25)
 
 
-async def _session(root: Path, spec: FeatureSpec) -> list[PhaseResult]:
-    cfg = load_settings("configs/sitl.toml")
-    cfg = replace(cfg, features=spec, run=replace(cfg.run, data_dir=str(root), seed=0),
-                  trainer=replace(cfg.trainer, seed=0),
-                  policy=replace(cfg.policy, mc_samples=100),
-                  session=replace(cfg.session, live_status=False),
-                  link=replace(cfg.link, sim=replace(cfg.link.sim, max_episode_s=30.0)))
-    starts = paper_starts(seed=cfg.session.starts_seed)
-    phases = [
+def _phases(starts: StartSets) -> list[Phase]:
+    return [
         Phase("demo", EpisodeKind.DEMONSTRATION, tuple(starts.demos[:6]), "demonstrate",
               controller="human", pad=MOVING, train_epochs=30),
         Phase("roll", EpisodeKind.AUTONOMOUS, tuple(starts.rollouts[:4]), "off", pad=MOVING),
     ]
-    async with open_daemon(cfg) as d:
-        results = await d.run(lambda dd: run_phases(dd, phases, seed=0))
-    assert results is not None
-    return results
 
 
 def _human_actions(root: Path) -> np.ndarray:
@@ -55,9 +41,10 @@ def _human_actions(root: Path) -> np.ndarray:
     return np.concatenate([c.action for c in cols])
 
 
-def test_velocity_features_land_closer_on_the_moving_pad(tmp_path: Path) -> None:
-    paper = asyncio.run(_session(tmp_path / "paper", FeatureSpec()))
-    vel = asyncio.run(_session(tmp_path / "vel", FeatureSpec(velocity="both")))
+def test_velocity_features_land_closer_on_the_moving_pad(
+        tmp_path: Path, lockstep_phases: Any) -> None:
+    paper = lockstep_phases(tmp_path / "paper", FeatureSpec(), _phases)
+    vel = lockstep_phases(tmp_path / "vel", FeatureSpec(velocity="both"), _phases)
     # the same demonstrations, tick for tick
     np.testing.assert_array_equal(_human_actions(tmp_path / "paper"),
                                   _human_actions(tmp_path / "vel"))
