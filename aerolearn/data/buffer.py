@@ -139,7 +139,8 @@ class SampleColumns:
         estimate (NaN where there was none); a new array."""
         y = np.array(self.human_action)
         if pad_frame:
-            y[:, :PAD_VEL_DIM] -= self.pad_vel_heading_est_mps
+            with np.errstate(invalid="ignore"):  # no estimate: NaN, left out by the callers
+                y[:, :PAD_VEL_DIM] -= self.pad_vel_heading_est_mps
         return y
 
     def take(self, rows: slice | np.ndarray) -> SampleColumns:
