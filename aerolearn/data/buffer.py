@@ -139,7 +139,7 @@ class SampleColumns:
         estimate (NaN where there was none); a new array."""
         y = np.array(self.human_action)
         if pad_frame:
-            with np.errstate(invalid="ignore"):  # no estimate: NaN, left out by the callers
+            with np.errstate(invalid="ignore"):  # NaN estimates, unfilled chunk rows: cut later
                 y[:, :PAD_VEL_DIM] -= self.pad_vel_heading_est_mps
         return y
 
